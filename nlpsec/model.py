@@ -1,0 +1,172 @@
+"""The exact system model of Section II, vectorised numpy (no solver involved).
+
+Symbols, per slot n = 1..N (arrays are 0-based here):
+
+=============  ===========================================  ====================
+symbol         meaning                                      eq.
+=============  ===========================================  ====================
+q[n]           UAV horizontal position [m], altitude H       (1)
+d_i[n]^2       ||q[n] - w_i||^2 + H^2 [m^2], i in {b, e}    (2)
+gamma_i[n]     xi0 P[n] / d_i[n]^2, SNR                       (5)
+V_i[n]         1 - (1 + gamma_i[n])^-2, channel dispersion    (6)
+R_s[n]         secrecy rate [bits/channel use]                (4)
+AESR           (1 - eps_bob) * mean_n R_s[n]                  objective of (7)
+=============  ===========================================  ====================
+
+Every AESR reported by nlpsec comes from :func:`aesr`, with the ``[.]^+`` of (4),
+on a point that passed :func:`check_feasible`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import norm
+
+from .scenario import Scenario
+
+__all__ = [
+    "dispersion_coefficients",
+    "distances_sq",
+    "snr",
+    "dispersion",
+    "secrecy_rates",
+    "aesr",
+    "FeasibilityReport",
+    "check_feasible",
+]
+
+LN2 = math.log(2.0)
+
+
+def dispersion_coefficients(scenario: Scenario) -> tuple[float, float]:
+    """(c_b, c_e) = Q^-1(eps) / (sqrt(L) ln 2) for Bob and Eve, the factors of sqrt(V) in (4).
+
+    Both are 0 for ``L = inf`` (infinite blocklength: the dispersion terms vanish).
+    """
+    if math.isinf(scenario.L):
+        return 0.0, 0.0
+    scale = 1.0 / (math.sqrt(scenario.L) * LN2)
+    return float(norm.isf(scenario.eps_bob)) * scale, float(norm.isf(scenario.eps_eve)) * scale
+
+
+def _as_arrays(scenario: Scenario, trajectory, power) -> tuple[np.ndarray, np.ndarray]:
+    q = np.asarray(trajectory, dtype=float)
+    p = np.asarray(power, dtype=float)
+    n = scenario.N
+    if q.shape != (n, 2):
+        raise ValueError(f"trajectory must have shape (N, 2) = ({n}, 2) in m, got {q.shape}")
+    if p.shape != (n,):
+        raise ValueError(f"power must have shape (N,) = ({n},) in W, got {p.shape}")
+    return q, p
+
+
+def distances_sq(scenario: Scenario, trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """Squared UAV-Bob and UAV-Eve distances d_b^2, d_e^2 [m^2] per slot, eq. (2)."""
+    q = np.asarray(trajectory, dtype=float)
+    h2 = scenario.H**2
+    d_b2 = np.sum((q - np.asarray(scenario.bob)) ** 2, axis=-1) + h2
+    d_e2 = np.sum((q - np.asarray(scenario.eve)) ** 2, axis=-1) + h2
+    return d_b2, d_e2
+
+
+def snr(scenario: Scenario, trajectory, power) -> tuple[np.ndarray, np.ndarray]:
+    """SNRs gamma_b, gamma_e per slot, eq. (5): xi0 * P / d^2 (P in W, d in m)."""
+    d_b2, d_e2 = distances_sq(scenario, trajectory)
+    p = np.asarray(power, dtype=float)
+    return scenario.xi0 * p / d_b2, scenario.xi0 * p / d_e2
+
+
+def dispersion(gamma: np.ndarray) -> np.ndarray:
+    """Channel dispersion V = 1 - (1 + gamma)^-2, eq. (6)."""
+    gamma = np.asarray(gamma, dtype=float)
+    return 1.0 - 1.0 / (1.0 + gamma) ** 2
+
+
+def secrecy_rates(scenario: Scenario, trajectory, power, *, clip: bool = True) -> np.ndarray:
+    """Secrecy rate R_s[n] [bits per channel use] per slot, eq. (4).
+
+    ``clip=True`` applies the ``[.]^+`` of (4); ``clip=False`` gives the bracket itself
+    (the objective (7a) without ``[.]^+``, which is what the solvers maximise).
+    """
+    q, p = _as_arrays(scenario, trajectory, power)
+    g_b, g_e = snr(scenario, q, p)
+    c_b, c_e = dispersion_coefficients(scenario)
+    rate = np.log1p(g_b) / LN2 - np.log1p(g_e) / LN2
+    if c_b or c_e:
+        rate = rate - c_b * np.sqrt(dispersion(g_b)) - c_e * np.sqrt(dispersion(g_e))
+    return np.maximum(rate, 0.0) if clip else rate
+
+
+def aesr(scenario: Scenario, trajectory, power) -> float:
+    """Average effective secrecy rate, (1 - eps_bob) * mean_n [R_s[n]]^+, objective of (7).
+
+    Parameters
+    ----------
+    trajectory : array (N, 2)
+        Horizontal UAV positions [m].
+    power : array (N,)
+        Transmit power per slot [W].
+    """
+    return float((1.0 - scenario.eps_bob) * np.mean(secrecy_rates(scenario, trajectory, power)))
+
+
+@dataclass(frozen=True)
+class FeasibilityReport:
+    """Worst violation of every constraint of (7), each relative to its scale.
+
+    ``violations`` maps a constraint to ``max(0, worst violation) / scale``:
+    ``speed`` (1a) over v_max*dt, ``start`` and ``end`` (1b) over v_max*dt,
+    ``average_power`` (3a) over P_bar, ``power_min`` and ``power_max`` (3b) over P_max,
+    ``finite``: 1 if any entry is NaN or infinite.
+    """
+
+    violations: dict[str, float]
+    tol: float
+    ok: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ok", all(v <= self.tol for v in self.violations.values()))
+
+    @property
+    def worst(self) -> tuple[str, float]:
+        name = max(self.violations, key=self.violations.get)
+        return name, self.violations[name]
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "tol": self.tol, "violations": dict(self.violations)}
+
+    def __str__(self) -> str:
+        name, value = self.worst
+        return f"{'feasible' if self.ok else 'INFEASIBLE'} (worst: {name} {value:.3g}, tol {self.tol:g})"
+
+
+def check_feasible(scenario: Scenario, trajectory, power, tol: float = 1e-6) -> FeasibilityReport:
+    """Check a design against constraints (1a), (1b), (3a), (3b) of problem (7).
+
+    Independent of any solver: the point is taken as given. Each violation is
+    relative to the constraint's scale (see :class:`FeasibilityReport`), so
+    ``tol=1e-6`` allows, e.g., 1e-5 m of excess travel per 10 m slot.
+    """
+    q, p = _as_arrays(scenario, trajectory, power)
+    step = scenario.step
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))):
+        inf = math.inf
+        return FeasibilityReport(
+            {"finite": 1.0, "speed": inf, "start": inf, "end": inf,
+             "average_power": inf, "power_min": inf, "power_max": inf},
+            tol,
+        )
+    moves = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    violations = {
+        "finite": 0.0,
+        "speed": max(0.0, float(np.max(moves, initial=0.0)) - step) / step,
+        "start": float(np.linalg.norm(q[0] - np.asarray(scenario.q_start))) / step,
+        "end": float(np.linalg.norm(q[-1] - np.asarray(scenario.q_end))) / step,
+        "average_power": max(0.0, float(np.mean(p)) - scenario.p_avg) / scenario.p_avg,
+        "power_min": max(0.0, -float(np.min(p))) / scenario.p_max,
+        "power_max": max(0.0, float(np.max(p)) - scenario.p_max) / scenario.p_max,
+    }
+    return FeasibilityReport(violations, tol)
