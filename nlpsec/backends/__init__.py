@@ -18,6 +18,7 @@ __all__ = ["BACKENDS", "get_backend"]
 #: backend name -> module implementing it
 BACKENDS: dict[str, str] = {
     "nlp": "nlpsec.backends.nlp",
+    "sca": "nlpsec.backends.sca",
 }
 
 
