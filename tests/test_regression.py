@@ -1,0 +1,36 @@
+"""Regression on objective values: every scheme x backend on the paper scenario at
+T in {42, 60} s and L in {100, 400, 1000}.
+
+The values in regression_values.json were copied from results/gap.json of the default
+study (``python -m compare.gap``: 32 NLP starts, seed 0) by
+``python tests/regression_values.py``; this suite solves each case again.
+"""
+
+import json
+import pathlib
+
+import pytest
+
+from nlpsec import Scenario, solve
+
+from conftest import assert_valid_solution
+
+VALUES = json.loads((pathlib.Path(__file__).parent / "regression_values.json").read_text())
+
+# Both backends converge tightly (Ipopt tol 1e-9, Clarabel 1e-8 with tau = 1e-6):
+# repeated runs agree to ~1e-8. 2e-6 absolute allows another BLAS/MUMPS build, and is
+# far below the 1e-4 or more that separates distinct local optima here.
+ATOL = 2e-6
+
+CASES = [(k, v) for k, v in VALUES["values"].items()]
+
+
+@pytest.mark.parametrize("key, expected", CASES, ids=[k for k, _ in CASES])
+def test_aesr(key, expected):
+    T, L, scheme, backend = key.split("/")
+    scenario = Scenario.paper(T=float(T), L=float(L))
+    kw = {"starts": VALUES["starts"]} if backend == "nlp" else {}
+    sol = solve(scenario, backend=backend, scheme=scheme, seed=VALUES["seed"], **kw)
+    assert sol.success, sol.message
+    assert_valid_solution(sol)
+    assert sol.aesr == pytest.approx(expected, abs=ATOL)
