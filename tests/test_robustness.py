@@ -1,0 +1,237 @@
+"""Bad input, degenerate geometry, solver faults and reproducibility (property-based
+where it helps). Every returned Solution must pass the independent check in conftest."""
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import nlpsec
+from nlpsec import SCHEMES, STATUSES, Scenario, solve
+from nlpsec.backends import nlp
+from nlpsec.parallel import TaskError, run_tasks
+
+from conftest import assert_valid_solution
+
+settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("ci")
+
+coord = st.floats(-1000.0, 1000.0, allow_nan=False)
+point = st.tuples(coord, coord)
+
+
+@st.composite
+def scenarios(draw):
+    """Random valid scenarios in a 2 km square, kept small (N <= 16) for CI."""
+    q_start, q_end = draw(point), draw(point)
+    n = draw(st.integers(2, 16))
+    dt = draw(st.sampled_from([0.5, 1.0, 2.0]))
+    gap = math.dist(q_start, q_end)
+    # speed so that the route fits, with 0 to 200 % slack (at least 1 m/s)
+    v_max = max(1.0, gap / ((n - 1) * dt) * draw(st.floats(1.0, 3.0)))
+    p_max = draw(st.floats(0.0, 40.0))
+    L = draw(st.one_of(st.just(math.inf), st.floats(50.0, 5000.0)))
+    return Scenario(
+        T=n * dt, dt=dt, H=draw(st.floats(50.0, 300.0)), v_max=v_max, p_max_dbm=p_max,
+        p_avg_dbm=p_max - draw(st.floats(0.0, 10.0)), L=L,
+        eps_bob=draw(st.floats(1e-7, 1e-2)), eps_eve=draw(st.floats(1e-4, 0.2)),
+        bob=draw(point), eve=draw(point), q_start=q_start, q_end=q_end,
+    )
+
+
+def _options(backend):
+    return {"starts": 2, "workers": 1, "polish": 1} if backend == "nlp" else {"max_iter": 40}
+
+
+@pytest.mark.parametrize("backend", ["nlp", "sca"])
+@pytest.mark.parametrize("scheme", SCHEMES)
+@settings(max_examples=8)
+@given(scenario=scenarios())
+def test_random_scenarios_give_valid_solutions(backend, scheme, scenario):
+    sol = solve(scenario, backend=backend, scheme=scheme, **_options(backend))
+    assert sol.status in STATUSES
+    assert_valid_solution(sol)
+    assert sol.aesr >= 0.0
+
+
+DEGENERATE = {
+    "eve_at_bob": dict(eve=(0.0, 0.0)),
+    "eve_below_start": dict(eve=(200.0, 100.0)),
+    "start_equals_end": dict(q_end=(200.0, 100.0)),
+    "two_slots": dict(T=2.0, q_end=(205.0, 100.0)),
+    "at_the_feasibility_limit": dict(T=21.0),
+}
+
+
+@pytest.mark.parametrize("backend", ["nlp", "sca"])
+@pytest.mark.parametrize("name", DEGENERATE)
+def test_degenerate_geometries(backend, name):
+    s = Scenario.paper(**DEGENERATE[name])
+    for scheme in SCHEMES:
+        sol = solve(s, backend=backend, scheme=scheme, **_options(backend))
+        assert_valid_solution(sol)
+        if name == "eve_at_bob":  # Eve hears exactly what Bob hears: nothing is secret
+            assert sol.aesr == 0.0
+            assert sol.status == "optimal"
+
+
+INVALID = {
+    "T": [0.0, -3.0, math.nan, math.inf, "60", None],
+    "dt": [0.0, -1.0, math.nan],
+    "H": [0.0, -100.0, math.inf],
+    "v_max": [0.0, -1.0, math.nan],
+    "p_max_dbm": [math.nan, math.inf, "20"],
+    "p_avg_dbm": [25.0, math.nan],
+    "xi0_db": [math.inf, math.nan, [60]],
+    "L": [0.0, -1.0, math.nan, -math.inf, "400"],
+    "eps_bob": [0.0, 1.0, -0.1, math.nan],
+    "eps_eve": [0.0, 1.5, math.inf],
+    "bob": [(0.0,), (0.0, math.nan), "ab", None, (1.0, 2.0, 3.0)],
+    "eve": [(math.inf, 0.0), 5.0],
+    "q_start": [(None, 1.0), ()],
+    "q_end": [(1.0, "x")],
+}
+
+
+@given(data=st.data())
+@settings(max_examples=60)
+def test_invalid_scenarios_name_the_field(data):
+    field = data.draw(st.sampled_from(sorted(INVALID)))
+    value = data.draw(st.sampled_from(INVALID[field]))
+    with pytest.raises(ValueError, match=field):
+        Scenario.paper(**{field: value})
+
+
+def test_invalid_scenario_fails_before_any_solver(monkeypatch):
+    calls = []
+    monkeypatch.setattr(nlp, "_ipopt", lambda *a, **k: calls.append(1))
+    with pytest.raises(ValueError):
+        solve(Scenario.paper(T=-1.0))
+    with pytest.raises(ValueError, match="unknown scheme"):
+        solve(Scenario.paper(), scheme="xyz")
+    assert calls == []
+
+
+# ---- solver faults -------------------------------------------------------------------
+def test_nan_start_is_a_start_status(paper42):
+    q = nlpsec.trajectories.line_segment(paper42)
+    P = np.full(paper42.N, paper42.p_avg)
+    P[3] = np.nan
+    res = nlp._ipopt(paper42, q, P, {"max_iter": 100, "tol": 1e-9, "verbose": False})
+    assert res["status"] in STATUSES
+    q = q.copy()
+    q[5, 0] = np.nan
+    res = nlp._ipopt(paper42, q, P, {"max_iter": 100, "tol": 1e-9, "verbose": False})
+    assert res["status"] == "solver_error" and res["aesr"] is None
+
+
+def test_failed_starts_are_counted_and_the_best_feasible_wins(paper42, monkeypatch):
+    real = nlp._ipopt
+    seen = []
+
+    def flaky(scenario, q0, P0, options, s_ub=None, fix_trajectory=False):
+        seen.append(1)
+        if len(seen) % 2 == 0:
+            raise RuntimeError("injected CasADi failure")
+        return real(scenario, q0, P0, options, s_ub, fix_trajectory)
+
+    monkeypatch.setattr(nlp, "_ipopt", flaky)
+    sol = solve(paper42, starts=6, workers=1, polish=0)
+    assert_valid_solution(sol)
+    failed = [r for r in sol.starts if r.status == "solver_error"]
+    assert len(failed) == 3 and all("injected" in r.message for r in failed)
+    assert sol.info["starts_failed"] == 3
+
+
+def test_every_start_failing_is_a_status(paper42, monkeypatch):
+    def broken(*a, **k):
+        raise RuntimeError("injected")
+
+    monkeypatch.setattr(nlp, "_ipopt", broken)
+    sol = solve(paper42, starts=3, workers=1, polish=0)
+    assert sol.aesr is None and sol.trajectory is None
+    assert sol.status == "solver_error" and "no start" in sol.message
+
+
+def _raise(x):
+    if x == 2:
+        raise ValueError("boom")
+    return x * 10
+
+
+def _die(x):
+    if x == 1:
+        os._exit(3)
+    return x
+
+
+def test_worker_exceptions_and_deaths_do_not_hang_the_pool():
+    out = run_tasks(_raise, range(4), workers=2)
+    assert out[0] == 0 and out[1] == 10 and out[3] == 30
+    assert isinstance(out[2], TaskError) and "boom" in out[2].message
+    out = run_tasks(_die, range(3), workers=2)
+    assert any(isinstance(r, TaskError) and "died" in r.message for r in out)
+    assert run_tasks(_raise, [1, 3], workers=2) == [10, 30]  # the pool came back
+
+
+def test_sca_subproblem_exception_is_a_status(paper42, monkeypatch):
+    from nlpsec.backends import sca
+
+    monkeypatch.setattr(sca.SCAProblems, "power_step",
+                        lambda self, *a, **k: {"status": "solver_error", "message": "injected", "objective": None})
+    sol = solve(paper42, backend="sca")
+    assert sol.status == "solver_error" and "injected" in sol.message
+    assert_valid_solution(sol)  # the last feasible iterate (here the start)
+
+
+# ---- reproducibility -------------------------------------------------------------------
+def test_sca_is_bit_reproducible(paper60):
+    a, b = solve(paper60, backend="sca"), solve(paper60, backend="sca")
+    assert a.aesr == b.aesr
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    np.testing.assert_array_equal(a.power, b.power)
+
+
+def test_harness_outputs_are_reproducible(tmp_path):
+    from compare import gap
+
+    argv = ["--T", "42", "--L", "400", "--starts", "3", "--no-figures"]
+    assert gap.main(argv + ["--workers", "1", "--out", str(tmp_path / "a")]) == 0
+    assert gap.main(argv + ["--workers", "2", "--out", str(tmp_path / "b")]) == 0
+
+    def rows(p):
+        return [{k: v for k, v in r.items() if k != "wall_time"}
+                for r in csv.DictReader((p / "gap.csv").open())]
+
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+
+    def strip(obj):
+        if isinstance(obj, dict):
+            return {k: strip(v) for k, v in obj.items() if k not in ("wall_time", "time", "command",
+                                                                        "trajectory_time", "power_time")}
+        if isinstance(obj, list):
+            return [strip(v) for v in obj]
+        return obj
+
+    ja = json.loads((tmp_path / "a" / "gap.json").read_text())
+    jb = json.loads((tmp_path / "b" / "gap.json").read_text())
+    assert strip(ja["cases"]) == strip(jb["cases"])
+
+
+def test_cli_errors_are_one_line_without_traceback(capsys):
+    from nlpsec.cli import main
+
+    for argv in (["solve", "--T", "x"], ["solve", "--frob"], ["solve", "--T", "7"], ["solve", "--workers", "0"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err
+    with pytest.raises(ValueError):
+        main(["solve", "--T", "7", "--debug"])
