@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 
 from . import trajectories
 from .backends import BACKENDS, get_backend

@@ -10,7 +10,6 @@ import pytest
 import nlpsec
 import nlpsec.starts
 from nlpsec import Scenario, solve
-from nlpsec.backends import nlp
 
 from conftest import REFERENCE, assert_valid_solution
 

@@ -38,9 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..starts import START_KINDS, initial_guess
+from ..starts import initial_guess
 from ..model import check_feasible, dispersion_coefficients, aesr as exact_aesr
 from ..parallel import TaskError, run_tasks
+from ._common import check_init, merge_options
 from ..scenario import Scenario
 from ..solution import SOLUTION_PRESENT, Solution, StartRecord, count_local_optima
 
@@ -250,25 +251,6 @@ def _polish(scenario: Scenario, best: dict, fixed: bool, options: dict) -> dict:
     return dict(best, polish_moves=moves, polish_solves=solves)
 
 
-def _check_init(scenario: Scenario, init):
-    if init is None:
-        return None
-    if isinstance(init, Solution):
-        q, P = init.trajectory, init.power
-    else:
-        try:
-            q, P = init
-        except (TypeError, ValueError):
-            raise ValueError("init must be a Solution or a pair (trajectory [m], power [W])") from None
-    if q is None or P is None:
-        raise ValueError("init has no trajectory/power (the solution it came from found no feasible point)")
-    q, P = np.asarray(q, dtype=float), np.asarray(P, dtype=float)
-    report = check_feasible(scenario, q, P)
-    if not report.ok:
-        raise ValueError(f"init is not a feasible point of (7): {report}")
-    return q, P
-
-
 def solve(
     scenario: Scenario,
     scheme_trajectory: np.ndarray | None = None,
@@ -300,15 +282,10 @@ def solve(
         (how many of the best distinct local optima get the active-set local search
         of :func:`_polish`, default 3; 0 turns it off), ``verbose``.
     """
-    unknown = set(options) - set(_DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown options for backend 'nlp': {sorted(unknown)}; valid: {sorted(_DEFAULTS)}")
-    opts = {**_DEFAULTS, **options}
-    if not isinstance(starts, int) or starts < 1:
-        raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
+    opts = merge_options("nlp", options, _DEFAULTS, starts)
     if not isinstance(opts["polish"], int) or opts["polish"] < 0:
         raise ValueError(f"polish must be an integer >= 0, got {opts['polish']!r}")
-    user = _check_init(scenario, init)
+    user = check_init(scenario, init)
     t0 = time.perf_counter()
     fixed = scheme_trajectory is not None
     guesses = [initial_guess(scenario, k, seed) for k in range(starts)]

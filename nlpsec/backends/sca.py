@@ -44,6 +44,7 @@ import numpy as np
 from ..model import aesr as exact_aesr
 from ..model import check_feasible, dispersion_coefficients
 from ..parallel import TaskError, run_tasks
+from ._common import check_init, merge_options
 from ..scenario import Scenario
 from ..solution import Solution, StartRecord, count_local_optima
 from ..starts import initial_guess
@@ -361,12 +362,6 @@ def _start_task(task) -> dict:
     return algorithm1(scenario, q0, P0, fixed_trajectory=fixed, **opts)
 
 
-def _check_init(scenario: Scenario, init):
-    from .nlp import _check_init as check  # one rule for every backend
-
-    return check(scenario, init)
-
-
 def solve(
     scenario: Scenario,
     scheme_trajectory: np.ndarray | None = None,
@@ -393,17 +388,12 @@ def solve(
         ``max_iter`` (Algorithm 1 iterations, default 200), ``tau`` (default 1e-6),
         ``clarabel`` (dict of Clarabel settings), ``verbose``, ``rebuild``.
     """
-    unknown = set(options) - set(_DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown options for backend 'sca': {sorted(unknown)}; valid: {sorted(_DEFAULTS)}")
-    opts = {**_DEFAULTS, **options}
-    if not isinstance(starts, int) or starts < 1:
-        raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
+    opts = merge_options("sca", options, _DEFAULTS, starts)
     if not isinstance(opts["max_iter"], int) or opts["max_iter"] < 1:
         raise ValueError(f"max_iter must be an integer >= 1, got {opts['max_iter']!r}")
     if not opts["tau"] > 0:
         raise ValueError(f"tau must be > 0, got {opts['tau']!r}")
-    user = _check_init(scenario, init)
+    user = check_init(scenario, init)
     t0 = time.perf_counter()
     fixed = scheme_trajectory is not None
     guesses = [initial_guess(scenario, k, seed) for k in range(starts)]
