@@ -32,7 +32,7 @@ import numpy as np
 import nlpsec
 from nlpsec import SCHEMES, Scenario, solve
 from nlpsec.backends import BACKENDS
-from nlpsec.cli import parse_blocklength
+from nlpsec.cli import OneLineParser, parse_blocklength
 from nlpsec.parallel import _context, default_workers
 
 log = logging.getLogger("compare.gap")
@@ -51,11 +51,6 @@ CSV_COLUMNS = [
 # Monte Carlo geometry study: Bob and Eve uniform in this square [m]; the UAV flies
 # between the paper's q_start and q_end.
 GEOMETRY_BOX = (-400.0, 600.0, -400.0, 400.0)
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def _positive_float(text: str) -> float:
@@ -79,7 +74,7 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m compare.gap", description=__doc__.split("\n\n")[0],
+    p = OneLineParser(prog="python -m compare.gap", description=__doc__.split("\n\n")[0],
                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--T", type=_positive_float, nargs="+", default=None,
                    help=f"flight periods [s] (default {' '.join(f'{t:g}' for t in DEFAULT_T)})")
@@ -321,10 +316,8 @@ def _json_default(obj):
 def make_executor(args):
     """A ``concurrent.futures`` executor: local processes, or a Dask cluster's."""
     if args.scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise SystemExit(2) from None
+        from distributed import Client  # main() checked that it is installed
+
         client = Client(args.scheduler, timeout="10s")
         return client.get_executor(), client
     workers = args.workers or default_workers()

@@ -13,7 +13,9 @@ from .backends import BACKENDS
 from .scenario import Scenario
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with errors as one line and exit status 2 (no usage dump)."""
+
     def error(self, message: str):  # one line, exit status 2, no usage dump
         self.exit(2, f"{self.prog}: error: {message}\n")
 
@@ -30,8 +32,8 @@ def parse_blocklength(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m nlpsec", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = OneLineParser(prog="python -m nlpsec", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     p = sub.add_parser("solve", help="solve one scenario (the paper's, with overrides)")
     p.add_argument("--backend", default="nlp", choices=sorted(BACKENDS), help="solver backend")
     p.add_argument("--scheme", default="jtpo", choices=SCHEMES, help="design scheme")
