@@ -11,6 +11,7 @@ import time
 
 from . import trajectories
 from .backends import BACKENDS, get_backend
+from .bound import Bound, upper_bound
 from .model import aesr, check_feasible, secrecy_rates
 from .scenario import InfeasibleScenarioError, Scenario
 from .solution import SOLUTION_PRESENT, STATUSES, Solution
@@ -18,6 +19,7 @@ from .solution import SOLUTION_PRESENT, STATUSES, Solution
 __all__ = [
     "Scenario", "InfeasibleScenarioError", "Solution", "STATUSES", "SOLUTION_PRESENT",
     "SCHEMES", "BACKENDS", "solve", "aesr", "check_feasible", "secrecy_rates",
+    "Bound", "upper_bound",
 ]
 
 __version__ = "0.1.0"

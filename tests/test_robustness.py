@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import nlpsec
@@ -16,34 +16,7 @@ from nlpsec import SCHEMES, STATUSES, Scenario, solve
 from nlpsec.backends import nlp
 from nlpsec.parallel import TaskError, run_tasks
 
-from conftest import assert_valid_solution
-
-settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow])
-settings.load_profile("ci")
-
-coord = st.floats(-1000.0, 1000.0, allow_nan=False)
-point = st.tuples(coord, coord)
-
-
-@st.composite
-def scenarios(draw):
-    """Random valid scenarios in a 2 km square, kept small (N <= 16) for CI."""
-    q_start, q_end = draw(point), draw(point)
-    n = draw(st.integers(2, 16))
-    dt = draw(st.sampled_from([0.5, 1.0, 2.0]))
-    gap = math.dist(q_start, q_end)
-    # speed so that the route fits, with 0 to 200 % slack (at least 1 m/s)
-    v_max = max(1.0, gap / ((n - 1) * dt) * draw(st.floats(1.0, 3.0)))
-    p_max = draw(st.floats(0.0, 40.0))
-    L = draw(st.one_of(st.just(math.inf), st.floats(50.0, 5000.0)))
-    return Scenario(
-        T=n * dt, dt=dt, H=draw(st.floats(50.0, 300.0)), v_max=v_max, p_max_dbm=p_max,
-        p_avg_dbm=p_max - draw(st.floats(0.0, 10.0)), L=L,
-        eps_bob=draw(st.floats(1e-7, 1e-2)), eps_eve=draw(st.floats(1e-4, 0.2)),
-        bob=draw(point), eve=draw(point), q_start=q_start, q_end=q_end,
-    )
-
+from conftest import assert_valid_solution, scenarios
 
 def _options(backend):
     return {"starts": 2, "workers": 1, "polish": 1} if backend == "nlp" else {"max_iter": 40}

@@ -1,0 +1,465 @@
+"""A certified upper bound on the optimal AESR of problem (7) ``P1``.
+
+Both backends are local methods; this module bounds what *any* feasible design can
+reach, so ``(bound - AESR) / bound`` is a distance from the global optimum.
+
+The bound is built in three relaxation steps, each valid under exact arithmetic:
+
+1. **Reachable sets** (relaxes the mobility constraints (1a), (1b)). Slot n (1-based)
+   of any feasible trajectory lies in
+   S_n = {q : |q - q_I| <= (n-1) v_max dt} ∩ {q : |q - q_F| <= (N-n) v_max dt}
+   (triangle inequality on the moves). Replacing the trajectory by independent points
+   q_n ∈ S_n can only raise the maximum.
+2. **Lagrangian dual of the average-power budget (3a)**. For every λ >= 0 [1/W],
+   mean_n R_n <= λ P_bar + mean_n (R_n - λ P_n) for every feasible design, so
+
+       AESR* <= (1 - eps_b) [ λ P_bar + mean_n g_n(λ) ],
+       g_n(λ) = max_{q ∈ S_n, 0 <= P <= P_max} [R_s(q, P)]^+ - λ P
+              = max(0, max_{q ∈ S_n, 0 <= P <= P_max} R(q, P) - λ P),
+
+   with R the bracket of eq. (4) and R_s = [R]^+ (the second form holds because P = 0
+   gives 0). The right-hand side is convex in λ. It is minimised by bisection on the
+   sign of a subgradient, P_bar - mean_n P_n(λ), using coarse branch and bounds; the
+   final λ is certified at the fine tolerance. Every λ tried is a valid bound and the
+   smallest is kept, so the search only affects tightness, never validity.
+3. **Branch and bound per slot** for g_n(λ) over boxes of (x, y, P), with upper bounds
+   that are valid on the whole box (never samples):
+
+   - q enters R only through a = xi0 / d_b^2 and b = xi0 / d_e^2 (eqs. (2), (5)); over a
+     box, a ∈ [a_lo, a_hi] and b ∈ [b_lo, b_hi] exactly (distance of a box to a point).
+   - With F_b(γ) = log2(1+γ) - c_b sqrt(V(γ)) and G(γ) = -log2(1+γ) - c_e sqrt(V(γ))
+     (eq. (6)), R = F_b(aP) + G(bP). G is decreasing, so b = b_lo bounds it. F_b is
+     first decreasing and then increasing in γ (with u = 1/(1+γ), dF_b/du =
+     -1/(u ln2) + c_b u / sqrt(1-u²) changes sign once), so for fixed P its maximum over
+     a ∈ [a_lo, a_hi] is at a_lo or a_hi. Hence max over the box ≤ the larger of
+     max_P h(a_lo, ·) and max_P h(a_hi, ·), with h(α, P) = F_b(αP) + G(b_lo P) - λP.
+   - Over P ∈ [P0, P1], h(α, ·) is bounded two ways and the smaller is kept:
+     (i) by monotone pieces, max(F_b(αP0), F_b(αP1)) + G(b_lo P0) - λP0; (ii) by a line:
+     log2(1+αP) - log2(1+b_lo P) is concave in P when α >= b_lo (its tangent at the
+     middle bounds it) and convex otherwise (its chord bounds it), and
+     -c sqrt(V(γ P)) is convex in P (sqrt(V) = sqrt(γ(γ+2))/(1+γ) is concave: its
+     derivative 1/((1+γ)² sqrt(γ(γ+2))) decreases), so its chord bounds it; a line's
+     maximum is at an end. Bound (ii) is second-order accurate in the P-width.
+
+   A box is dropped when it misses one of S_n's two discs, or when its bound is within
+   the tolerance of the best feasible value found in that slot; the slot's certified
+   value is the largest bound of any box it dropped that way (so pruning never depends
+   on the incumbent being exact).
+
+Floating point: distances, gains and bounds are rounded outward by relative margins
+(``_REL``) far above the few ulps numpy's operations lose. Feasible designs as accepted
+by :func:`nlpsec.model.check_feasible` may exceed each constraint by ``feas_tol``
+relative; the relaxation is widened by the same amount (disc radii, P_max, P_bar), so the
+bound holds for every design that check accepts, not only for exactly feasible ones.
+
+Symbols: ``S_n`` reachable set of slot n; ``λ`` ("lam") multiplier of (3a) [1/W];
+``g_n`` per-slot dual value [bits/channel use]; ``a, b`` channel gains xi0/d² [1/W].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .model import LN2, dispersion_coefficients
+from .scenario import Scenario
+
+__all__ = ["Bound", "BOUND_STATUSES", "upper_bound"]
+
+#: ``optimal``: every slot's branch and bound closed to the tolerance and the λ search
+#: converged. ``max_iter``: a limit stopped a branch and bound; the value is still a valid
+#: (looser) bound. ``solver_error``: a non-finite number appeared; ``value`` is inf.
+BOUND_STATUSES = ("optimal", "max_iter", "solver_error")
+
+# Relative outward-rounding margin on every computed quantity (numpy's elementary
+# functions are accurate to a few ulps, 2.2e-16 each; this is 10^5 times that).
+_REL = 1e-11
+#: Tolerance of the branch and bounds that only steer the λ search.
+COARSE_RTOL = 1e-3
+
+
+@dataclass(frozen=True)
+class Bound:
+    """A certified upper bound on the optimal AESR of (7) for ``scenario``.
+
+    Attributes
+    ----------
+    value : float
+        The bound [bits/channel use]: every feasible design's AESR is <= value.
+    status : str
+        One of :data:`BOUND_STATUSES`.
+    lam : float
+        The multiplier λ of (3a) [1/W] at which ``value`` was certified.
+    slot_values : ndarray (N,)
+        Certified upper bounds on g_n(λ) [bits/channel use].
+    slot_lower : ndarray (N,)
+        Best feasible values of the slot problems found (so ``slot_values - slot_lower``
+        is each slot's branch-and-bound gap).
+    params : dict
+        The method's parameters (tolerances, limits, λ search).
+    boxes : int
+        Boxes examined by all branch and bounds.
+    wall_time : float
+        [s].
+    """
+
+    value: float
+    status: str
+    lam: float
+    slot_values: np.ndarray = field(repr=False)
+    slot_lower: np.ndarray = field(repr=False)
+    params: dict = field(repr=False)
+    boxes: int
+    wall_time: float
+    message: str = ""
+    scenario: Scenario | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        return {
+            "value": self.value, "status": self.status, "message": self.message,
+            "lam": self.lam, "boxes": self.boxes, "wall_time": self.wall_time,
+            "params": dict(self.params),
+            "slot_values": [float(v) for v in self.slot_values],
+            "slot_lower": [float(v) for v in self.slot_lower],
+        }
+
+
+# ---------------------------------------------------------------------------
+# Scalar pieces of eq. (4), vectorised
+# ---------------------------------------------------------------------------
+
+def _sqrt_v(g: np.ndarray) -> np.ndarray:
+    """sqrt(V(γ)) of eq. (6), written sqrt(γ(γ+2))/(1+γ) (accurate at small γ)."""
+    return np.sqrt(g * (g + 2.0)) / (1.0 + g)
+
+
+def _f_bob(g, c_b):
+    """F_b(γ) = log2(1+γ) - c_b sqrt(V(γ)): Bob's part of eq. (4)."""
+    return np.log1p(g) / LN2 - c_b * _sqrt_v(g)
+
+
+def _g_eve(g, c_e):
+    """G(γ) = -log2(1+γ) - c_e sqrt(V(γ)): Eve's part of eq. (4), decreasing in γ."""
+    return -np.log1p(g) / LN2 - c_e * _sqrt_v(g)
+
+
+@dataclass(frozen=True)
+class _Slots:
+    """The per-slot relaxation of one scenario: discs, power range, coefficients."""
+
+    N: int
+    q_i: np.ndarray          # (2,) disc centres [m]
+    q_f: np.ndarray
+    r_i: np.ndarray          # (N,) radii [m]
+    r_f: np.ndarray
+    bob: np.ndarray
+    eve: np.ndarray
+    h2: float                # H^2 [m^2]
+    xi0: float               # [1/W]
+    p_max: float             # [W], widened by feas_tol
+    p_avg: float             # [W], widened by feas_tol
+    c_b: float
+    c_e: float
+    scale: float             # length scale of the q-split rule [m]
+
+    @classmethod
+    def of(cls, scenario: Scenario, feas_tol: float) -> "_Slots":
+        n = scenario.N
+        step = scenario.step
+        k = np.arange(n, dtype=float)
+        # check_feasible allows `feas_tol*step` per move and at each end point.
+        grow = (1.0 + feas_tol) * step
+        r_i = k * grow + feas_tol * step
+        r_f = (n - 1 - k) * grow + feas_tol * step
+        c_b, c_e = dispersion_coefficients(scenario)
+        return cls(
+            N=n, q_i=np.asarray(scenario.q_start, float), q_f=np.asarray(scenario.q_end, float),
+            r_i=r_i * (1 + _REL), r_f=r_f * (1 + _REL),
+            bob=np.asarray(scenario.bob, float), eve=np.asarray(scenario.eve, float),
+            h2=scenario.H**2, xi0=scenario.xi0,
+            p_max=scenario.p_max * (1.0 + feas_tol), p_avg=scenario.p_avg * (1.0 + feas_tol),
+            c_b=c_b, c_e=c_e, scale=scenario.H,
+        )
+
+    def rate(self, x, y, p):
+        """The bracket R(q, P) of eq. (4), exact (no relaxation)."""
+        db2 = (x - self.bob[0]) ** 2 + (y - self.bob[1]) ** 2 + self.h2
+        de2 = (x - self.eve[0]) ** 2 + (y - self.eve[1]) ** 2 + self.h2
+        return _f_bob(self.xi0 * p / db2, self.c_b) + _g_eve(self.xi0 * p / de2, self.c_e)
+
+
+def _dist2_range(x0, x1, y0, y1, w):
+    """Exact [min, max] of |q - w|^2 over the box [x0, x1] x [y0, y1]."""
+    dx_lo = np.maximum(np.maximum(x0 - w[0], w[0] - x1), 0.0)
+    dy_lo = np.maximum(np.maximum(y0 - w[1], w[1] - y1), 0.0)
+    dx_hi = np.maximum(np.abs(x0 - w[0]), np.abs(x1 - w[0]))
+    dy_hi = np.maximum(np.abs(y0 - w[1]), np.abs(y1 - w[1]))
+    return dx_lo**2 + dy_lo**2, dx_hi**2 + dy_hi**2
+
+
+def _box_bound(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1) -> np.ndarray:
+    """An upper bound of R(q, P) - λP over each box (see the module docstring, step 3)."""
+    db2_lo, db2_hi = _dist2_range(x0, x1, y0, y1, s.bob)
+    _, de2_hi = _dist2_range(x0, x1, y0, y1, s.eve)
+    lo, hi = 1.0 - _REL, 1.0 + _REL
+    a_lo = s.xi0 / ((db2_hi + s.h2) * hi) * lo
+    a_hi = s.xi0 / ((db2_lo + s.h2) * lo) * hi
+    beta = s.xi0 / ((de2_hi + s.h2) * hi) * lo
+    pm = 0.5 * (p0 + p1)
+    width = p1 - p0
+    wide = width > 0
+    safe_w = np.where(wide, width, 1.0)
+    ge0, ge1 = _g_eve(beta * p0, s.c_e), _g_eve(beta * p1, s.c_e)
+    sv_e0, sv_e1 = _sqrt_v(beta * p0), _sqrt_v(beta * p1)
+    best = np.full(x0.shape, -np.inf)
+    for alpha in (a_lo, a_hi):
+        fb0, fb1 = _f_bob(alpha * p0, s.c_b), _f_bob(alpha * p1, s.c_b)
+        # (i) monotone pieces
+        b1 = np.maximum(fb0, fb1) + ge0 - lam * p0
+        # (ii) a line above h(alpha, .) on [p0, p1]
+        lg0 = (np.log1p(alpha * p0) - np.log1p(beta * p0)) / LN2
+        lg1 = (np.log1p(alpha * p1) - np.log1p(beta * p1)) / LN2
+        lgm = (np.log1p(alpha * pm) - np.log1p(beta * pm)) / LN2
+        slope = (alpha / (1.0 + alpha * pm) - beta / (1.0 + beta * pm)) / LN2
+        concave = alpha >= beta
+        t0 = np.where(concave, lgm + slope * (p0 - pm), lg0)   # tangent or chord at the ends
+        t1 = np.where(concave, lgm + slope * (p1 - pm), lg1)
+        disp0 = -s.c_b * _sqrt_v(alpha * p0) - s.c_e * sv_e0     # convex: chord = end values
+        disp1 = -s.c_b * _sqrt_v(alpha * p1) - s.c_e * sv_e1
+        b2 = np.maximum(t0 + disp0 - lam * p0, t1 + disp1 - lam * p1)
+        bound = np.minimum(b1, b2)
+        margin = _REL * (1.0 + np.abs(fb0) + np.abs(fb1) + np.abs(ge0) + np.abs(ge1)
+                         + np.abs(lgm) + np.abs(slope) * safe_w + lam * p1)
+        best = np.maximum(best, bound + margin)
+    return best
+
+
+def _misses_discs(s: _Slots, slot, x0, x1, y0, y1) -> np.ndarray:
+    """True where the box certainly misses S_n (farther than a radius from a centre)."""
+    di, _ = _dist2_range(x0, x1, y0, y1, s.q_i)
+    df, _ = _dist2_range(x0, x1, y0, y1, s.q_f)
+    ri, rf = s.r_i[slot], s.r_f[slot]
+    return (di * (1 - _REL) > ri * ri) | (df * (1 - _REL) > rf * rf)
+
+
+def _feasible_point(s: _Slots, slot, x, y):
+    """Move (x, y) into S_n by projecting onto each disc in turn; mask of success."""
+    for c, r in ((s.q_i, s.r_i[slot] / (1 + _REL)), (s.q_f, s.r_f[slot] / (1 + _REL))):
+        dx, dy = x - c[0], y - c[1]
+        d = np.hypot(dx, dy)
+        out = d > r
+        f = np.where(out, r / np.where(out, d, 1.0) * (1 - 1e-12), 1.0)
+        x, y = c[0] + dx * f, c[1] + dy * f
+    ok = ((x - s.q_i[0]) ** 2 + (y - s.q_i[1]) ** 2 <= (s.r_i[slot] / (1 + _REL)) ** 2) & (
+        (x - s.q_f[0]) ** 2 + (y - s.q_f[1]) ** 2 <= (s.r_f[slot] / (1 + _REL)) ** 2)
+    return x, y, ok
+
+
+def _initial_boxes(s: _Slots, g_slot, g_p0, g_p1, splits_q: int, splits_p: int):
+    """splits_q^2 * splits_p boxes per group covering S_n's bounding box x [p0, p1]."""
+    x_lo = np.maximum(s.q_i[0] - s.r_i, s.q_f[0] - s.r_f)[g_slot]
+    x_hi = np.minimum(s.q_i[0] + s.r_i, s.q_f[0] + s.r_f)[g_slot]
+    y_lo = np.maximum(s.q_i[1] - s.r_i, s.q_f[1] - s.r_f)[g_slot]
+    y_hi = np.minimum(s.q_i[1] + s.r_i, s.q_f[1] + s.r_f)[g_slot]
+    tq = np.linspace(0.0, 1.0, splits_q + 1)
+    tp = np.linspace(0.0, 1.0, splits_p + 1)
+    ix, iy, ip = (a.ravel() for a in np.meshgrid(
+        np.arange(splits_q), np.arange(splits_q), np.arange(splits_p), indexing="ij"))
+    grp = np.repeat(np.arange(g_slot.size), ix.size)
+    ix, iy, ip = (np.tile(a, g_slot.size) for a in (ix, iy, ip))
+
+    def cut(lo, hi, t, i, last):
+        lo, hi = lo[grp], hi[grp]
+        return lo + t[i] * (hi - lo), np.where(i == last, hi, lo + t[np.minimum(i + 1, last)] * (hi - lo))
+
+    x0, x1 = cut(x_lo, x_hi, tq, ix, splits_q - 1)
+    y0, y1 = cut(y_lo, y_hi, tq, iy, splits_q - 1)
+    p0, p1 = cut(g_p0, g_p1, tp, ip, splits_p - 1)
+    return grp, x0, x1, y0, y1, p0, p1
+
+
+def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float, atol: float,
+                      max_boxes: int, max_rounds: int, splits_q: int = 4, splits_p: int = 4):
+    """Certified bounds on max over q ∈ S_n, P ∈ [p0, p1] of [R(q, P)]^+ - λP (step 3),
+    for each group (n, p0, p1) given as arrays ``g_slot``, ``g_p0``, ``g_p1``.
+
+    Returns (upper, lower, P of the lower value, boxes examined, closed) with one entry
+    per group; ``lower`` are values of feasible points; ``closed`` is False if a limit
+    stopped the search (``upper`` is still valid).
+    """
+    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_p0, g_p1, splits_q, splits_p)
+    # [R]^+ - λP >= -λ p0 at P = p0, anywhere in S_n (not empty)
+    lower = -lam * g_p0.astype(float)
+    arg_p = g_p0.astype(float).copy()
+    upper = lower.copy()             # largest bound of a box dropped for being close
+    examined = 0
+    closed = True
+    for _ in range(max_rounds):
+        slot = g_slot[grp]
+        keep = ~_misses_discs(s, slot, x0, x1, y0, y1)
+        grp, slot, x0, x1, y0, y1, p0, p1 = (a[keep] for a in (grp, slot, x0, x1, y0, y1, p0, p1))
+        if grp.size == 0:
+            break
+        examined += grp.size
+        ub = _box_bound(s, lam, x0, x1, y0, y1, p0, p1)
+        # feasible values: the box centre moved into S_n, at the middle power
+        cx, cy, ok = _feasible_point(s, slot, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        pc = 0.5 * (p0 + p1)
+        val = np.where(ok, s.rate(cx, cy, pc) - lam * pc, -np.inf)
+        order = np.lexsort((val, grp))
+        last = np.r_[grp[order][1:] != grp[order][:-1], True]
+        best_idx = order[last]
+        better = val[best_idx] > lower[grp[best_idx]]
+        lower[grp[best_idx][better]] = val[best_idx][better]
+        arg_p[grp[best_idx][better]] = pc[best_idx][better]
+        done = ub <= lower[grp] + atol + rtol * np.abs(lower[grp])
+        if np.any(done):
+            np.maximum.at(upper, grp[done], ub[done])
+        live = ~done
+        grp, x0, x1, y0, y1, p0, p1 = (a[live] for a in (grp, x0, x1, y0, y1, p0, p1))
+        ub = ub[live]
+        if grp.size == 0:
+            break
+        if 2 * grp.size > max_boxes:
+            closed = False
+            np.maximum.at(upper, grp, ub)
+            grp = grp[:0]
+            break
+        # bisect each box along the variable that loosens its bound most: compare the
+        # bound with q shrunk to the box centre against the bound with P shrunk to it
+        xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
+        u_p = _box_bound(s, lam, xm, xm, ym, ym, p0, p1)   # only P's width left
+        u_q = _box_bound(s, lam, x0, x1, y0, y1, pm, pm)   # only q's width left
+        split_p = (ub - u_q) > (ub - u_p)
+        split_x = ~split_p & (x1 - x0 >= y1 - y0)
+        split_y = ~split_p & ~split_x
+        grp = np.r_[grp, grp]
+        x0, x1 = np.r_[x0, np.where(split_x, xm, x0)], np.r_[np.where(split_x, xm, x1), x1]
+        y0, y1 = np.r_[y0, np.where(split_y, ym, y0)], np.r_[np.where(split_y, ym, y1), y1]
+        p0, p1 = np.r_[p0, np.where(split_p, pm, p0)], np.r_[np.where(split_p, pm, p1), p1]
+    else:
+        if grp.size:
+            closed = False
+            np.maximum.at(upper, grp, _box_bound(s, lam, x0, x1, y0, y1, p0, p1))
+    upper = np.maximum(upper, lower)
+    return upper, lower, arg_p, examined, closed
+
+
+def _slot_duals(s: _Slots, lam: float, **limits):
+    """g_n(λ) of step 2 for every slot: one group per slot, P ∈ [0, P_max]."""
+    n = s.N
+    return _branch_and_bound(s, lam, np.arange(n), np.zeros(n), np.full(n, s.p_max), **limits)
+
+
+def _dual_value(s: _Slots, lam: float, slot_upper: np.ndarray, eps_bob: float) -> float:
+    """(1 - eps_b) [λ P_bar + mean_n max(0, g_n)] with outward rounding (step 2)."""
+    g = np.maximum(slot_upper, 0.0)
+    total = lam * s.p_avg + float(np.mean(g))
+    return (1.0 - eps_bob) * total * (1.0 + _REL) + _REL
+
+
+def upper_bound(
+    scenario: Scenario,
+    *,
+    rtol: float = 2e-5,
+    atol: float = 1e-7,
+    lam: float | None = None,
+    lam_iters: int = 16,
+    max_boxes: int = 4_000_000,
+    max_rounds: int = 200,
+    feas_tol: float = 1e-6,
+) -> Bound:
+    """A certified upper bound on the optimal AESR of problem (7) [bits/channel use].
+
+    Parameters
+    ----------
+    scenario : Scenario
+    rtol, atol : float
+        Each slot's branch and bound stops when its bound is within
+        ``atol + rtol * |best value found|`` [bits/channel use] of that value.
+    lam : float, optional
+        Certify at this multiplier of (3a) [1/W] only (no search).
+    lam_iters : int
+        Bisection steps of the λ search, each a branch and bound at tolerance
+        ``max(rtol, COARSE_RTOL)``; the final λ is then certified at ``rtol``.
+    max_boxes, max_rounds : int
+        Limits of one branch and bound; hitting one leaves a valid, looser bound and
+        status ``max_iter``.
+    feas_tol : float
+        The relative constraint tolerance of the designs the bound must cover
+        (:func:`nlpsec.model.check_feasible`'s default).
+
+    Returns
+    -------
+    Bound
+        ``value`` >= the AESR of every design that passes
+        ``check_feasible(scenario, ..., tol=feas_tol)``.
+    """
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a nlpsec.Scenario, got {type(scenario).__name__}")
+    for name, value in (("rtol", rtol), ("atol", atol), ("feas_tol", feas_tol)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    if lam is not None and not (math.isfinite(lam) and lam >= 0):
+        raise ValueError(f"lam must be a finite number >= 0 [1/W], got {lam!r}")
+    for name, value in (("lam_iters", lam_iters), ("max_boxes", max_boxes), ("max_rounds", max_rounds)):
+        if int(value) != value or value < (0 if name == "lam_iters" else 1):
+            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+
+    t0 = time.perf_counter()
+    lam_given = lam
+    s = _Slots.of(scenario, feas_tol)
+    limits = dict(atol=atol, max_boxes=max_boxes, max_rounds=max_rounds)
+    coarse = max(rtol, COARSE_RTOL)
+    evals: dict[tuple[float, float], tuple] = {}
+
+    def certify(l: float, tol: float):
+        if (l, tol) not in evals:
+            up, lo, arg_p, boxes, closed = _slot_duals(s, l, rtol=tol, **limits)
+            evals[l, tol] = (_dual_value(s, l, up, scenario.eps_bob), up, lo, arg_p, boxes, closed)
+        return evals[l, tol]
+
+    if lam is None:
+        # bisection on the sign of a subgradient of the convex dual, P_bar - mean P_n(λ),
+        # with P_n(λ) the power of each slot's best point; each step is a valid bound
+        a, b = 0.0, _lambda_ceiling(s)
+        for _ in range(lam_iters):
+            mid = 0.5 * (a + b)
+            arg_p = certify(mid, coarse)[3]
+            if s.p_avg - float(np.mean(arg_p)) > 0.0:
+                b = mid
+            else:
+                a = mid
+        lam = 0.5 * (a + b)
+    certify(lam, rtol)
+    finite = [k for k in evals if math.isfinite(evals[k][0])] or list(evals)
+    best_lam, best_tol = min(finite, key=lambda k: evals[k][0])
+    value, up, lo, _, _, closed = evals[best_lam, best_tol]
+    boxes = sum(e[4] for e in evals.values())
+    if not math.isfinite(value):
+        status, message = "solver_error", "a non-finite bound appeared"
+        value = math.inf
+    elif not closed:
+        status, message = "max_iter", "a branch and bound hit max_boxes or max_rounds; the bound is valid but looser"
+    else:
+        status, message = "optimal", f"{len(evals)} multipliers tried"
+    params = dict(rtol=rtol, atol=atol, lam_iters=lam_iters, max_boxes=max_boxes,
+                  max_rounds=max_rounds, feas_tol=feas_tol, lam_given=lam_given,
+                  coarse_rtol=coarse, lam_tried=sorted({k[0] for k in evals}))
+    return Bound(
+        value=float(value), status=status, lam=float(best_lam), slot_values=up, slot_lower=lo,
+        params=params, boxes=int(boxes), wall_time=time.perf_counter() - t0,
+        message=message, scenario=scenario,
+    )
+
+
+def _lambda_ceiling(s: _Slots) -> float:
+    """A λ [1/W] at and above which every slot's best is P = 0 (no transmission).
+
+    R(q, P) <= log2(1 + aP) <= aP / ln2 with a <= xi0 / H^2, so R - λP <= 0 for every
+    λ >= xi0 / (H^2 ln 2): the dual's minimiser lies in [0, this].
+    """
+    return s.xi0 / s.h2 / LN2

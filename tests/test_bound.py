@@ -1,0 +1,161 @@
+"""The certified upper bound (nlpsec.bound): validity first, then tightness.
+
+A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nlpsec import Scenario, aesr, check_feasible, solve, trajectories, upper_bound
+from nlpsec.bound import BOUND_STATUSES, _box_bound, _Slots
+from nlpsec.starts import _random_power
+
+from conftest import REFERENCE, scenarios
+
+
+def _random_designs(scenario, rng, k):
+    """k feasible designs: random smooth trajectories with random feasible power."""
+    for _ in range(k):
+        q = trajectories.random_smooth(scenario, rng)
+        p = _random_power(scenario, rng)
+        assert check_feasible(scenario, q, p).ok
+        yield q, p
+
+
+# ---- step 3: the box bound is above the function everywhere in the box ---------------
+
+@settings(max_examples=40)
+@given(scenario=scenarios(), data=st.data())
+def test_box_bound_is_above_every_point_of_the_box(scenario, data):
+    s = _Slots.of(scenario, 0.0)
+    lam = data.draw(st.floats(0.0, 2.0 * s.xi0 / s.h2))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
+    # boxes around Bob, of random size, at random power ranges
+    k = 64
+    cx = scenario.bob[0] + rng.normal(0.0, 300.0, k)
+    cy = scenario.bob[1] + rng.normal(0.0, 300.0, k)
+    wx, wy = rng.exponential(50.0, k), rng.exponential(50.0, k)
+    p0 = rng.uniform(0.0, s.p_max, k) * rng.integers(0, 2, k)  # half the boxes start at P = 0
+    p1 = np.minimum(s.p_max, p0 + rng.exponential(0.3, k) * s.p_max)
+    ub = _box_bound(s, lam, cx - wx, cx + wx, cy - wy, cy + wy, p0, p1)
+    u = rng.random((k, 400))
+    x = (cx - wx)[:, None] + 2 * wx[:, None] * u
+    y = (cy - wy)[:, None] + 2 * wy[:, None] * rng.random((k, 400))
+    p = p0[:, None] + (p1 - p0)[:, None] * rng.random((k, 400))
+    # the corners and the power ends, where monotone pieces peak
+    x[:, :4] = np.c_[cx - wx, cx + wx, cx - wx, cx + wx]
+    y[:, :4] = np.c_[cy - wy, cy - wy, cy + wy, cy + wy]
+    p[:, :2] = np.c_[p0, p1]
+    val = s.rate(x, y, p) - lam * p
+    assert np.all(val.max(axis=1) <= ub), float(np.max(val.max(axis=1) - ub))
+
+
+# ---- the bound is above every feasible design -----------------------------------------
+
+@settings(max_examples=12)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31))
+def test_bound_is_above_random_feasible_designs(scenario, seed):
+    b = upper_bound(scenario)
+    assert b.status in BOUND_STATUSES
+    assert b.status == "optimal", b.message
+    rng = np.random.default_rng(seed)
+    best = max(aesr(scenario, q, p) for q, p in _random_designs(scenario, rng, 20))
+    assert b.value >= best
+
+
+@pytest.mark.parametrize("backend", ["nlp", "sca"])
+@settings(max_examples=6)
+@given(scenario=scenarios())
+def test_bound_is_above_the_backends(backend, scenario):
+    opts = {"starts": 4, "workers": 1} if backend == "nlp" else {"max_iter": 40}
+    sol = solve(scenario, backend=backend, **opts)
+    b = upper_bound(scenario)
+    assert sol.aesr is not None
+    assert b.value >= sol.aesr
+
+
+def test_bound_covers_designs_at_the_feasibility_tolerance(paper42):
+    # check_feasible accepts 1e-6 relative excess; the bound widens its relaxation by as much
+    b_exact = upper_bound(paper42, feas_tol=0.0)
+    b = upper_bound(paper42)
+    assert b.value >= b_exact.value
+    assert b.params["feas_tol"] == 1e-6
+
+
+# ---- tightness and regression ----------------------------------------------------------
+
+# The values below were measured with this package (rtol 2e-5, see nlpsec.bound); a
+# different platform may prune a box in another round, which moves the bound by at most
+# the branch-and-bound tolerance: 2e-5 relative per slot, so 5e-5 relative here.
+BOUND_RTOL = 5e-5
+
+
+@pytest.mark.parametrize("T", [42.0, 60.0])
+def test_bound_regression_and_gap(T):
+    key = f"T{T:g}_L400"
+    b = upper_bound(Scenario.paper(T=T))
+    best = REFERENCE["nlp"]["jtpo"][key]
+    assert b.status == "optimal", b.message
+    assert b.value >= best                     # validity, no tolerance
+    assert b.value == pytest.approx(REFERENCE["bound"][key], rel=BOUND_RTOL)
+    # certified gap of the best design: 0.54 % at T = 42 s, 0.04 % at T = 60 s
+    assert (b.value - best) / b.value < (0.006 if T == 42.0 else 0.0006)
+
+
+def test_infinite_blocklength_bound_is_above_the_finite_one(paper42):
+    # dispersion only lowers the rate, pointwise, so the relaxations are nested
+    inf = upper_bound(paper42.replace(L=math.inf))
+    fin = upper_bound(paper42)
+    assert inf.value >= fin.value
+
+
+def test_a_limit_gives_a_valid_looser_bound(paper42):
+    loose = upper_bound(paper42, max_boxes=20_000)
+    fine = upper_bound(paper42)
+    assert loose.status == "max_iter"
+    assert loose.value >= fine.value >= REFERENCE["nlp"]["jtpo"]["T42_L400"]
+
+
+def test_given_multiplier_is_certified_alone(paper42):
+    b = upper_bound(paper42, lam=6.0)
+    assert b.lam == 6.0 and b.params["lam_tried"] == [6.0]
+    assert b.value >= upper_bound(paper42).value   # the search can only do better
+
+
+def test_slot_bounds_are_above_their_feasible_values(paper60):
+    b = upper_bound(paper60)
+    assert b.slot_values.shape == (paper60.N,)
+    assert np.all(b.slot_values >= b.slot_lower)
+    # the first and last slots are pinned to q_I and q_F, far from Bob: they send nothing
+    assert b.slot_values[0] == pytest.approx(0.0, abs=1e-6)
+    d = b.to_dict()
+    assert d["value"] == b.value and len(d["slot_values"]) == paper60.N
+
+
+@pytest.mark.parametrize("field, value", [
+    ("rtol", -1.0), ("atol", math.nan), ("feas_tol", -1e-6), ("lam", -2.0), ("lam", math.inf),
+    ("lam_iters", -1), ("max_boxes", 0), ("max_rounds", 2.5),
+])
+def test_bad_options_name_the_field(paper42, field, value):
+    with pytest.raises(ValueError, match=field):
+        upper_bound(paper42, **{field: value})
+
+
+def test_not_a_scenario():
+    with pytest.raises(ValueError, match="Scenario"):
+        upper_bound({"T": 60})
+
+
+@pytest.mark.slow
+@settings(max_examples=150)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31))
+def test_bound_is_above_random_feasible_designs_many(scenario, seed):
+    b = upper_bound(scenario)
+    rng = np.random.default_rng(seed)
+    best = max(aesr(scenario, q, p) for q, p in _random_designs(scenario, rng, 50))
+    sol = solve(scenario, backend="nlp", starts=4, workers=1)
+    assert b.value >= max(best, sol.aesr)
