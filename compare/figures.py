@@ -142,6 +142,32 @@ def fig_gap_vs_T(out, cases, made):
     _save(fig, out, "gap_vs_T.png", made)
 
 
+def fig_certified_gap_vs_T(out, cases, made):
+    """(bound - AESR) / bound of every backend's jtpo design against T, one line per L."""
+    Ls, groups = _by_L(cases)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    plotted = False
+    for i, L in enumerate(Ls):
+        for backend in ("nlp", "sca"):
+            pts = [(c["scenario"]["T"], r["certified_gap"]) for c in groups[L] for r in c["rows"]
+                   if r["scheme"] == "jtpo" and r["backend"] == backend and r.get("certified_gap") is not None]
+            if pts:
+                t, g = zip(*pts)
+                ax.plot(t, g, "-" if backend == "nlp" else "--", marker=MARK[backend], color=f"C{i}",
+                        label=f"jtpo {backend}, L = {'inf' if math.isinf(L) else f'{L:g}'}")
+                plotted = True
+    if not plotted:
+        plt.close(fig)
+        return
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("flight period T [s]")
+    ax.set_ylabel("certified gap (bound - AESR) / bound [%]")
+    ax.set_title("distance from the global optimum, at most")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    _save(fig, out, "certified_gap_vs_T.png", made)
+
+
 def fig_multistart(out, cases, made):
     picked = [c for c in (_find(cases, 42.0), _find(cases, 60.0), _find(cases, 80.0, 1000.0)) if c is not None]
     picked = [(c, r) for c in picked for r in c["rows"] if r["backend"] == "nlp" and r["scheme"] == "jtpo"
@@ -168,6 +194,7 @@ def make_all(out: Path, cases: list[dict], geo_cases: list[dict]) -> list[str]:
     """Write every figure the cases allow; returns the file names."""
     out = Path(out)
     made: list[str] = []
-    for fn in (fig_trajectories, fig_power_speed, fig_aesr_vs_T, fig_gap_vs_T, fig_multistart):
+    for fn in (fig_trajectories, fig_power_speed, fig_aesr_vs_T, fig_gap_vs_T, fig_certified_gap_vs_T,
+               fig_multistart):
         fn(out, cases, made)
     return made

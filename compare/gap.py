@@ -4,7 +4,9 @@ For every case (T, L) of the study, every scheme (jtpo, poft, ftp-inf) is solved
 every backend (nlp: multi-start Ipopt on (7); sca: the paper's Algorithm 1), and the
 gap ``(AESR_nlp - AESR_sca) / AESR_nlp`` is reported in %. Every AESR is the exact
 model's value, eq. (4) with [.]^+, times (1 - eps), on a design that passed
-``check_feasible``.
+``check_feasible``. Each case also gets the certified upper bound on the optimal AESR
+(:func:`nlpsec.upper_bound`) and, per row, ``certified_gap = (bound - AESR) / bound``
+in %: no design can beat the bound, so that is a distance from the global optimum.
 
 Writes ``gap.csv``, ``gap.json`` (with provenance) and ``gap.md`` into ``--out`` as each
 case finishes (atomically: temporary file, then rename), and the figures at the end.
@@ -44,7 +46,7 @@ QUICK_L = (400.0,)
 QUICK_STARTS = 8
 
 CSV_COLUMNS = [
-    "T", "L", "scheme", "backend", "aesr", "gap_pct", "status", "message", "iterations",
+    "T", "L", "scheme", "backend", "aesr", "gap_pct", "upper_bound", "certified_gap", "status", "message", "iterations",
     "wall_time", "n_local_optima", "best_hits", "starts", "active_first", "active_last",
 ]
 
@@ -92,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the cases on this Dask cluster (needs: pip install .[dask])")
     p.add_argument("--geometries", type=int, default=0, metavar="K",
                    help="add a Monte Carlo study of K random Bob/Eve placements (jtpo, T 60, L 400)")
+    p.add_argument("--no-bound", action="store_true",
+                   help="skip the certified upper bound (nlpsec.upper_bound) per case")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
@@ -118,7 +122,22 @@ def run_case(task: dict) -> dict:
                        "starts": [], "trajectory": None, "power": None, "active_first": None,
                        "active_last": None}
             rows.append(row)
-    return {"key": task["key"], "scenario": task["scenario"], "rows": rows, **task.get("extra", {})}
+    case = {"key": task["key"], "scenario": task["scenario"], "rows": rows, **task.get("extra", {})}
+    if task.get("bound", True):
+        case["bound"] = bound_record(scenario)
+    return case
+
+
+def bound_record(scenario: Scenario) -> dict:
+    """The certified upper bound of one scenario as a plain record; never raises."""
+    t0 = time.perf_counter()
+    try:
+        b = nlpsec.upper_bound(scenario)
+    except Exception as exc:  # a crash is that case's bound status, the solves stand
+        return {"value": None, "status": "solver_error", "message": f"{type(exc).__name__}: {exc}",
+                "lam": None, "boxes": 0, "wall_time": time.perf_counter() - t0}
+    return {"value": b.value if math.isfinite(b.value) else None, "status": b.status, "message": b.message,
+            "lam": b.lam, "boxes": b.boxes, "wall_time": b.wall_time}
 
 
 def _row(scenario: Scenario, sol) -> dict:
@@ -142,11 +161,21 @@ def gap_pct(nlp: float | None, sca: float | None) -> float | None:
     return 100.0 * (nlp - sca) / nlp
 
 
+def certified_gap(bound: float | None, value: float | None) -> float | None:
+    """(bound - AESR) / bound in %: how far the design can be from the global optimum."""
+    if bound is None or value is None or not bound > 0:
+        return None
+    return 100.0 * (bound - value) / bound
+
+
 def add_gaps(case: dict) -> None:
     by = {(r["scheme"], r["backend"]): r for r in case["rows"]}
+    bound = (case.get("bound") or {}).get("value")
     for r in case["rows"]:
         r["gap_pct"] = gap_pct(by.get((r["scheme"], "nlp"), {}).get("aesr"),
                                by.get((r["scheme"], "sca"), {}).get("aesr"))
+        r["upper_bound"] = bound
+        r["certified_gap"] = certified_gap(bound, r["aesr"])
 
 
 # ----------------------------------------------------------------------------------
@@ -185,6 +214,8 @@ def csv_text(cases: list[dict]) -> str:
                 "T": f"{s['T']:g}", "L": _fmt_L(float(s["L"])), "scheme": r["scheme"], "backend": r["backend"],
                 "aesr": "" if r["aesr"] is None else f"{r['aesr']:.8f}",
                 "gap_pct": "" if r.get("gap_pct") is None else f"{r['gap_pct']:.4f}",
+                "upper_bound": "" if r.get("upper_bound") is None else f"{r['upper_bound']:.8f}",
+                "certified_gap": "" if r.get("certified_gap") is None else f"{r['certified_gap']:.4f}",
                 "status": r["status"], "message": r["message"], "iterations": r["iterations"],
                 "wall_time": f"{r['wall_time']:.3f}",
                 "n_local_optima": "" if r["n_local_optima"] is None else r["n_local_optima"],
@@ -201,6 +232,9 @@ def summary_rows(cases: list[dict], schemes, backends) -> tuple[list[str], list[
     head = ["T [s]", "L", "scheme"] + [f"AESR {b}" for b in backends]
     if {"nlp", "sca"} <= set(backends):
         head += ["gap [%]"]
+    with_bound = any(c.get("bound") for c in cases)
+    if with_bound:
+        head += ["bound"] + [f"cert. gap {b} [%]" for b in backends]
     head += [f"time {b} [s]" for b in backends]
     if "nlp" in backends:
         head += ["NLP optima (best hits)"]
@@ -220,6 +254,11 @@ def summary_rows(cases: list[dict], schemes, backends) -> tuple[list[str], list[
             if {"nlp", "sca"} <= set(backends):
                 g = by.get((scheme, "nlp"), {}).get("gap_pct")
                 line.append("-" if g is None else f"{g:.3f}")
+            if with_bound:
+                bound = (case.get("bound") or {}).get("value")
+                line.append("-" if bound is None else f"{bound:.5f}")
+                cg = [None if r is None else certified_gap(bound, r["aesr"]) for r in rs]
+                line += ["-" if g is None else f"{g:.3f}" for g in cg]
             line += ["-" if r is None else f"{r['wall_time']:.2f}" for r in rs]
             if "nlp" in backends:
                 r = by.get((scheme, "nlp"))
@@ -228,7 +267,10 @@ def summary_rows(cases: list[dict], schemes, backends) -> tuple[list[str], list[
             if "sca" in backends:
                 r = by.get((scheme, "sca"))
                 line.append("-" if r is None else str(r["iterations"]))
-            line.append(" ".join(sorted({r["status"] for r in rs if r is not None})))
+            statuses = {r["status"] for r in rs if r is not None}
+            if with_bound and (case.get("bound") or {}).get("status", "optimal") != "optimal":
+                statuses.add(f"bound:{case['bound']['status']}")
+            line.append(" ".join(sorted(statuses)))
             rows.append(line)
     return head, rows
 
@@ -256,9 +298,16 @@ def geometry_stats(geo_cases: list[dict]) -> dict | None:
     if not gaps:
         return None
     a = np.asarray(gaps)
-    return {"count": int(a.size), "mean_pct": float(a.mean()), "median_pct": float(np.median(a)),
-            "p95_pct": float(np.percentile(a, 95)), "worst_pct": float(a.max()),
-            "within_0.1pct": float(np.mean(a <= 0.1)), "box_m": list(GEOMETRY_BOX)}
+    stats = {"count": int(a.size), "mean_pct": float(a.mean()), "median_pct": float(np.median(a)),
+             "p95_pct": float(np.percentile(a, 95)), "worst_pct": float(a.max()),
+             "within_0.1pct": float(np.mean(a <= 0.1)), "box_m": list(GEOMETRY_BOX)}
+    for backend in ("nlp", "sca"):
+        cg = [certified_gap((c.get("bound") or {}).get("value"), r["aesr"])
+              for c in geo_cases for r in c["rows"] if r["backend"] == backend]
+        cg = np.asarray([g for g in cg if g is not None])
+        if cg.size:
+            stats[f"certified_gap_{backend}"] = {"median_pct": float(np.median(cg)), "worst_pct": float(cg.max())}
+    return stats
 
 
 def provenance(args, scenarios: list[dict]) -> dict:
@@ -275,6 +324,7 @@ def provenance(args, scenarios: list[dict]) -> dict:
     return {
         "command": "python -m compare.gap " + " ".join(sys.argv[1:]),
         "seed": args.seed, "starts": args.starts, "schemes": args.schemes, "backends": args.backends,
+        "bound": not args.no_bound,
         "git_commit": commit, "python": platform.python_version(), "platform": platform.platform(),
         "versions": {"nlpsec": nlpsec.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
                      "casadi": casadi.__version__, "cvxpy": cvxpy.__version__,
@@ -290,7 +340,9 @@ def write_results(out: Path, args, cases: list[dict], geo_cases: list[dict], met
     atomic_write(out / "gap.csv", csv_text(cases))
     md = ["# NLP vs SCA: AESR and optimality gap", "",
           f"`{meta['command']}`, seed {args.seed}, {args.starts} NLP starts; "
-          f"AESR in bits/channel use; gap = (AESR_nlp - AESR_sca) / AESR_nlp.", "",
+          f"AESR in bits/channel use; gap = (AESR_nlp - AESR_sca) / AESR_nlp"
+          + ("; bound = certified upper bound on the optimal AESR (nlpsec.upper_bound), "
+             "cert. gap = (bound - AESR) / bound." if not args.no_bound else "."), "",
           markdown_table(head, rows)]
     stats = geometry_stats(geo_cases)
     if stats:
@@ -299,6 +351,10 @@ def write_results(out: Path, args, cases: list[dict], geo_cases: list[dict], met
                "| mean gap [%] | median [%] | 95th pct [%] | worst [%] | SCA within 0.1 % |", "|---|---|---|---|---|",
                f"| {stats['mean_pct']:.3f} | {stats['median_pct']:.3f} | {stats['p95_pct']:.3f} | "
                f"{stats['worst_pct']:.3f} | {100 * stats['within_0.1pct']:.0f} % |"]
+        for backend in ("nlp", "sca"):
+            cg = stats.get(f"certified_gap_{backend}")
+            if cg:
+                md += ["", f"Certified gap of {backend}: median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %."]
     atomic_write(out / "gap.md", "\n".join(md) + "\n")
     doc = {"provenance": meta, "cases": _sorted_cases(cases), "geometries": geo_cases, "geometry_stats": stats}
     atomic_write(out / "gap.json", json.dumps(doc, indent=1, default=_json_default) + "\n")
@@ -371,9 +427,9 @@ def main(argv=None) -> int:
     geos = random_geometries(args.geometries, args.seed)
 
     tasks = [{"key": ("case", i), "scenario": s.to_dict(), "schemes": args.schemes, "backends": args.backends,
-              "starts": args.starts, "seed": args.seed} for i, s in enumerate(scenarios)]
+              "starts": args.starts, "seed": args.seed, "bound": not args.no_bound} for i, s in enumerate(scenarios)]
     tasks += [{"key": ("geometry", j), "scenario": g.to_dict(), "schemes": ["jtpo"], "backends": args.backends,
-               "starts": args.starts, "seed": args.seed} for j, g in enumerate(geos)]
+               "starts": args.starts, "seed": args.seed, "bound": not args.no_bound} for j, g in enumerate(geos)]
     meta = provenance(args, [s.to_dict() for s in scenarios])
     cases: list[dict] = []
     geo_cases: list[dict] = []
