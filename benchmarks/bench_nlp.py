@@ -3,8 +3,9 @@
     python benchmarks/bench_nlp.py [--repeat 5]
 
 Prints a Markdown table: one Ipopt solve at N = 60 (solver already built), 64 starts
-at N = 60 on 2 workers (active-set search off, pool warm), and one solve from the
-line-segment start at N = 60, 240, 600, 1200 (dt = T / N, T = 60 s).
+at N = 60 on 2 workers (active-set search off, pool warm), and one start from the
+line-segment start at N = 60, 240, 600, 1200 (dt = T / N, T = 60 s) as ``solve`` runs
+it (coarse-to-fine above N = 120), and as a single cold Ipopt solve for comparison.
 """
 
 from __future__ import annotations
@@ -18,15 +19,17 @@ from nlpsec.backends import nlp
 from nlpsec.starts import initial_guess
 
 OPTS = {"max_iter": 3000, "tol": 1e-9, "verbose": False}
+COARSE = nlp._DEFAULTS["coarse"]
 
 
-def one_solve(scenario: Scenario, repeat: int) -> tuple[float, dict]:
+def one_solve(scenario: Scenario, repeat: int, coarse: int = COARSE) -> tuple[float, dict]:
     _, q, P = initial_guess(scenario, 0, 0)
-    nlp._solver(scenario.N, OPTS)  # build outside the timing
+    for n, warm in ((scenario.N, False), (scenario.N, True), (COARSE, False)):
+        nlp._solver(n, OPTS, warm)  # build outside the timing
     times, res = [], None
     for _ in range(repeat):
         t = time.perf_counter()
-        res = nlp._ipopt(scenario, q, P, OPTS)
+        res = nlp._start_task((scenario, q, P, False, OPTS, coarse))
         times.append(time.perf_counter() - t)
     return statistics.median(times), res
 
@@ -47,11 +50,15 @@ def main(argv=None) -> None:
         times.append(time.perf_counter() - t0)
     rows.append(("64 starts, N = 60, 2 workers", statistics.median(times),
                  f"best AESR {sol.aesr:.6f}, {sol.n_local_optima} local optima"))
-    for N in (60, 240, 600, 1200):
-        s = Scenario.paper(T=60.0, dt=60.0 / N)
-        t, res = one_solve(s, max(1, args.repeat // 2) if N >= 600 else args.repeat)
-        aesr = "-" if res["aesr"] is None else f"{res['aesr']:.6f}"
-        rows.append((f"one solve, N = {N}", t, f"{res['iterations']} it, {res['status']}, AESR {aesr}"))
+    for coarse in (COARSE, 0):
+        for N in (60, 240, 600, 1200):
+            if coarse == 0 and N == 60:
+                continue
+            s = Scenario.paper(T=60.0, dt=60.0 / N)
+            t, res = one_solve(s, args.repeat, coarse)
+            aesr = "-" if res["aesr"] is None else f"{res['aesr']:.6f}"
+            how = "cold single solve" if coarse == 0 else ("coarse-to-fine" if N > 2 * COARSE else "single solve")
+            rows.append((f"one start, N = {N} ({how})", t, f"{res['iterations']} it, {res['status']}, AESR {aesr}"))
     print("| case | median wall time [s] | notes |")
     print("|---|---|---|")
     for name, t, note in rows:

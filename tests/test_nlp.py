@@ -121,3 +121,45 @@ def test_cli(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["solve", "--L", "-3"])
     assert exc.value.code == 2
+
+
+def test_resampled_trajectory_stays_feasible(paper60):
+    from nlpsec.backends.nlp import _resample
+    from nlpsec.trajectories import line_segment
+
+    fine = paper60.replace(dt=paper60.T / 600)
+    q = _resample(line_segment(paper60), fine.N)
+    assert q.shape == (600, 2)
+    assert np.allclose(q[0], paper60.q_start) and np.allclose(q[-1], paper60.q_end)
+    P = np.full(fine.N, fine.p_avg)
+    report = nlpsec.check_feasible(fine, q, P, tol=0.0)
+    assert report.ok, str(report)
+
+
+def test_large_n_goes_coarse_to_fine_and_matches_a_cold_solve(paper60):
+    fine = paper60.replace(dt=paper60.T / 240)
+    two = solve(fine, starts=1, workers=1, polish=0)               # coarse 60, then 240
+    cold = solve(fine, starts=1, workers=1, polish=0, coarse=0)    # one solve at 240
+    assert_valid_solution(two)
+    assert_valid_solution(cold)
+    # same local optimum (measured 1.180046 both ways, bench_nlp.py)
+    assert two.aesr == pytest.approx(cold.aesr, abs=1e-6)
+    assert two.iterations != cold.iterations
+
+
+def test_coarse_to_fine_falls_back_when_the_coarse_problem_is_infeasible():
+    # q_start and q_end 590 m apart: 239 moves of 2.5 m reach 597.5 m, but 4 coarse
+    # slots (3 moves of 150 m) reach only 450 m, so the coarse scenario is invalid
+    s = Scenario.paper(T=60.0, dt=0.25, q_start=(300.0, 0.0), q_end=(-290.0, 0.0))
+    from nlpsec.backends import nlp
+    from nlpsec.starts import initial_guess
+
+    _, q, P = initial_guess(s, 0, 0)
+    res = nlp._ipopt_coarse_to_fine(s, q, P, {"max_iter": 3000, "tol": 1e-9, "verbose": False}, 4)
+    assert res["aesr"] is not None
+
+
+@pytest.mark.parametrize("value", [-1, 1, 2.5, True])
+def test_bad_coarse_option(paper42, value):
+    with pytest.raises(ValueError, match="coarse"):
+        solve(paper42, starts=1, coarse=value)

@@ -23,8 +23,11 @@ is why the set of transmitting slots is a discrete choice that Ipopt does not ch
 see :func:`_polish` for the local search that does.
 
 Scaling: lengths in units of H (so d^2 >= 1), centred between q_start and q_end;
-power in units of P_max; the speed constraint divided by (v_max dt)^2. Ipopt then sees
-numbers of order one. One ``nlpsol`` is built per slot count N (and option set) and
+power in units of P_max; the speed constraint (1a) written as
+(|q[n+1] - q[n]|^2 / (v_max dt)^2 - 1) * v_max dt / H <= 0, whose gradient is of order
+one for every dt (the plain squared move over (v_max dt)^2 has gradients of order
+H / (v_max dt), 100 at N = 600, where Ipopt then needed 186 iterations instead of 70).
+Ipopt then sees numbers of order one. One ``nlpsol`` is built per slot count N (and option set) and
 cached in each process; everything scenario-specific is the parameter vector ``p``,
 the bounds and the initial guess.
 """
@@ -58,7 +61,11 @@ _IPOPT_STATUS = {
     "Infeasible_Problem_Detected": "infeasible",
 }
 
-_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "polish": 3, "verbose": False}
+_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "polish": 3, "verbose": False, "coarse": 60}
+
+# Ipopt's initial barrier parameter for a start that is already near a solution (the
+# resampled coarse solution): the default 0.1 first pushes the point away from it.
+_WARM_MU_INIT = 1e-4
 
 _SOLVERS: dict = {}
 
@@ -108,7 +115,7 @@ class _Scaled:
             lbx[k * N] = ubx[k * N] = a
             lbx[k * N + N - 1] = ubx[k * N + N - 1] = b
         lbg = np.concatenate([np.full(N - 1, -np.inf), [-np.inf]])
-        ubg = np.concatenate([np.ones(N - 1), [s.p_avg / s.p_max]])
+        ubg = np.concatenate([np.zeros(N - 1), [s.p_avg / s.p_max]])
         return lbx, ubx, lbg, ubg
 
     def pack(self, q, P) -> np.ndarray:
@@ -125,8 +132,11 @@ class _Scaled:
         return q, P
 
 
-def _build_solver(N: int, max_iter: int, tol: float, verbose: bool):
-    """Problem (7) for N slots as a CasADi ``nlpsol`` (Ipopt, exact Hessian)."""
+def _build_solver(N: int, max_iter: int, tol: float, verbose: bool, warm: bool = False):
+    """Problem (7) for N slots as a CasADi ``nlpsol`` (Ipopt, exact Hessian).
+
+    ``warm`` starts Ipopt's barrier at ``_WARM_MU_INIT`` instead of 0.1.
+    """
     import casadi as ca
 
     X, Y, S = ca.SX.sym("x", N), ca.SX.sym("y", N), ca.SX.sym("s", N)
@@ -141,7 +151,8 @@ def _build_solver(N: int, max_iter: int, tol: float, verbose: bool):
     sv_e = S * ca.sqrt(gain) * ca.sqrt(2.0 + g_e) / (ca.sqrt(d2_e) * (1.0 + g_e))
     rate = (ca.log1p(g_b) - ca.log1p(g_e)) / math.log(2.0) - c_b * sv_b - c_e * sv_e  # eq. (4)
     f = -ca.sum1(rate) / N
-    speed = ((X[1:] - X[:-1]) ** 2 + (Y[1:] - Y[:-1]) ** 2) * inv_step2  # (1a)
+    # (1a) as (|dq|^2 / step^2 - 1) * step / H <= 0: its gradient is O(1) for any step
+    speed = (((X[1:] - X[:-1]) ** 2 + (Y[1:] - Y[:-1]) ** 2) * inv_step2 - 1.0) / ca.sqrt(inv_step2)
     avg_power = ca.sum1(S**2) / N  # (3a)
     nlp = {"x": ca.vertcat(X, Y, S), "p": p, "f": f, "g": ca.vertcat(speed, avg_power)}
     opts = {
@@ -155,22 +166,64 @@ def _build_solver(N: int, max_iter: int, tol: float, verbose: bool):
         # scaling, computed once at the start, made N = 600 fail in restoration
         "ipopt.nlp_scaling_method": "none",
     }
+    if warm:
+        opts["ipopt.mu_init"] = _WARM_MU_INIT
     return ca.nlpsol("p1", "ipopt", nlp, opts)
 
 
-def _solver(N: int, options: dict):
-    key = (N, options["max_iter"], options["tol"], options["verbose"])
+def _solver(N: int, options: dict, warm: bool = False):
+    key = (N, options["max_iter"], options["tol"], options["verbose"], warm)
     if key not in _SOLVERS:
-        _SOLVERS[key] = _build_solver(N, options["max_iter"], options["tol"], options["verbose"])
+        _SOLVERS[key] = _build_solver(N, options["max_iter"], options["tol"], options["verbose"], warm)
     return _SOLVERS[key]
 
 
-def _ipopt(scenario: Scenario, q0, P0, options: dict, s_ub=None, fix_trajectory: bool = False) -> dict:
+def _resample(a, n: int) -> np.ndarray:
+    """``a`` (per slot, first axis) linearly interpolated onto ``n`` slots, same ends.
+
+    A trajectory resampled onto more slots stays within v_max: each new move is a part
+    of the old path covered at the old speed, over (N_old - 1)/(n - 1) old moves of
+    T/N_old each, which is less than the new slot T/n.
+    """
+    a = np.asarray(a, dtype=float)
+    tau = np.linspace(0.0, a.shape[0] - 1.0, n)
+    i = np.minimum(np.floor(tau).astype(int), a.shape[0] - 2)
+    w = (tau - i).reshape((-1,) + (1,) * (a.ndim - 1))
+    return a[i] * (1.0 - w) + a[i + 1] * w
+
+
+def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, options: dict, coarse: int) -> dict:
+    """Solve on ``coarse`` slots (dt = T / coarse) from (q0, P0) resampled, resample the
+    solution onto N slots and finish there with a warm-started barrier.
+
+    For large N Ipopt needs fewer iterations this way (measured in bench_nlp.py). Falls
+    back to a cold solve from (q0, P0) when the coarse scenario is infeasible or either
+    solve fails; iterations and time count both levels.
+    """
+    try:
+        small = scenario.replace(dt=scenario.T / coarse)
+    except ValueError:  # too few coarse moves to join q_start and q_end
+        return _ipopt(scenario, q0, P0, options)
+    c = _ipopt(small, _resample(q0, coarse), _resample(P0, coarse), options)
+    if c["q"] is None or c["status"] not in SOLUTION_PRESENT:
+        return _ipopt(scenario, q0, P0, options)
+    q1, P1 = _resample(c["q"], scenario.N), _resample(c["P"], scenario.N)
+    P1 *= min(1.0, scenario.p_avg / max(float(np.mean(P1)), 1e-300))
+    f = _ipopt(scenario, q1, P1, options, warm=True)
+    if f["aesr"] is None or f["status"] not in SOLUTION_PRESENT:
+        f = _ipopt(scenario, q0, P0, options)
+    f["iterations"] += c["iterations"]
+    f["wall_time"] += c["wall_time"]
+    return f
+
+
+def _ipopt(scenario: Scenario, q0, P0, options: dict, s_ub=None, fix_trajectory: bool = False,
+           warm: bool = False) -> dict:
     """One Ipopt solve of (7) from (q0, P0); returns the point and the solver's verdict.
 
     ``fix_trajectory`` fixes x, y at ``q0`` through equal bounds (Ipopt treats them as
     parameters), which leaves the power-only problem of the POFT scheme.
-    ``s_ub`` caps s = sqrt(P / P_max) per slot.
+    ``s_ub`` caps s = sqrt(P / P_max) per slot. ``warm``: (q0, P0) is near a solution.
     """
     sc = _Scaled(scenario)
     N = scenario.N
@@ -182,7 +235,7 @@ def _ipopt(scenario: Scenario, q0, P0, options: dict, s_ub=None, fix_trajectory:
     x0 = np.clip(sc.pack(q0, P0), lbx, ubx)
     t0 = time.perf_counter()
     try:
-        solver = _solver(N, options)
+        solver = _solver(N, options, warm)
         out = solver(x0=x0, p=sc.params(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         text = str(stats.get("return_status", "unknown"))
@@ -203,7 +256,9 @@ def _ipopt(scenario: Scenario, q0, P0, options: dict, s_ub=None, fix_trajectory:
 # multi-start
 # ----------------------------------------------------------------------------------
 def _start_task(task) -> dict:
-    scenario, q0, P0, fixed, options = task
+    scenario, q0, P0, fixed, options, coarse = task
+    if coarse and not fixed and scenario.N > 2 * coarse:
+        return _ipopt_coarse_to_fine(scenario, q0, P0, options, coarse)
     return _ipopt(scenario, q0, P0, options, fix_trajectory=fixed)
 
 
@@ -280,11 +335,16 @@ def solve(
     **options
         ``max_iter`` (Ipopt, default 3000), ``tol`` (default 1e-9), ``polish``
         (how many of the best distinct local optima get the active-set local search
-        of :func:`_polish`, default 3; 0 turns it off), ``verbose``.
+        of :func:`_polish`, default 3; 0 turns it off), ``coarse`` (when N > 2 *
+        coarse, each start is first solved on ``coarse`` slots and refined on N, see
+        :func:`_ipopt_coarse_to_fine`; default 60, 0 turns it off), ``verbose``.
     """
     opts = merge_options("nlp", options, _DEFAULTS, starts)
-    if not isinstance(opts["polish"], int) or opts["polish"] < 0:
-        raise ValueError(f"polish must be an integer >= 0, got {opts['polish']!r}")
+    for name in ("polish", "coarse"):
+        if isinstance(opts[name], bool) or not isinstance(opts[name], int) or opts[name] < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {opts[name]!r}")
+    if opts["coarse"] == 1:
+        raise ValueError("coarse must be 0 (off) or >= 2 slots, got 1")
     user = check_init(scenario, init)
     t0 = time.perf_counter()
     fixed = scheme_trajectory is not None
@@ -294,7 +354,7 @@ def solve(
     if user is not None:
         guesses.append(("init", user[0] if not fixed else np.asarray(scheme_trajectory), user[1]))
     solver_opts = {k: opts[k] for k in ("max_iter", "tol", "verbose")}
-    tasks = [(scenario, q, P, fixed, solver_opts) for _, q, P in guesses]
+    tasks = [(scenario, q, P, fixed, solver_opts, opts["coarse"]) for _, q, P in guesses]
     results = run_tasks(_start_task, tasks, workers)
 
     records = []
