@@ -65,7 +65,7 @@ _DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "polish": 3, "verbose": False, "coar
 
 # Ipopt's initial barrier parameter for a start that is already near a solution (the
 # resampled coarse solution): the default 0.1 first pushes the point away from it.
-_WARM_MU_INIT = 1e-4
+_WARM_MU_INIT = 1e-5
 
 _SOLVERS: dict = {}
 
