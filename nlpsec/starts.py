@@ -26,7 +26,10 @@ def _random_power(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
     N, p_avg, p_max = scenario.N, scenario.p_avg, scenario.p_max
     if rng.uniform() < 0.25 or N < 3:
         return np.full(N, p_avg)
-    width = int(rng.integers(max(1, math.ceil(N * p_avg / p_max)), N + 1))
+    # narrowest window that can spend the budget at P <= P_max; the min() keeps it <= N
+    # when P_bar = P_max and N * P_bar / P_max rounds up to N + 1
+    narrowest = min(N, max(1, math.ceil(N * p_avg / p_max)))
+    width = int(rng.integers(narrowest, N + 1))
     first = int(rng.integers(0, N - width + 1))
     P = np.full(N, 1e-3 * p_avg)
     P[first:first + width] = p_avg * N / width * rng.uniform(0.8, 1.2, width)

@@ -208,3 +208,18 @@ def test_cli_errors_are_one_line_without_traceback(capsys):
         assert len(err.splitlines()) == 1 and "Traceback" not in err
     with pytest.raises(ValueError):
         main(["solve", "--T", "7", "--debug"])
+
+
+def test_random_power_when_the_budget_equals_the_peak():
+    # P_bar = P_max with N * P_bar / P_max = 13.000000000000002 once made the window
+    # draw fail (low >= high); found by the bound's property test
+    from nlpsec.starts import _random_power
+
+    s = Scenario(T=6.5, dt=0.5, H=50.0, v_max=1.0, p_max_dbm=16.78560921969986,
+                 p_avg_dbm=16.78560921969986, q_start=(0.0, 0.0), q_end=(0.0, 0.0))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        P = _random_power(s, rng)
+        assert nlpsec.check_feasible(s, np.zeros((s.N, 2)), P).ok
+    sol = solve(s, backend="nlp", starts=8, workers=1)
+    assert_valid_solution(sol)
