@@ -3,7 +3,7 @@
 Both backends are local methods; this module bounds what *any* feasible design can
 reach, so ``(bound - AESR) / bound`` is a distance from the global optimum.
 
-The bound is built in three relaxation steps, each valid under exact arithmetic:
+The bound is built in relaxation steps, each valid under exact arithmetic:
 
 1. **Reachable sets** (relaxes the mobility constraints (1a), (1b)). Slot n (1-based)
    of any feasible trajectory lies in
@@ -46,6 +46,17 @@ The bound is built in three relaxation steps, each valid under exact arithmetic:
    value is the largest bound of any box it dropped that way (so pruning never depends
    on the incumbent being exact).
 
+4. **Pivot search** (short flights). When the slots' relaxed optima are more than
+   1.5 moves apart (the UAV must turn before it reaches Bob, and each slot's best point
+   is the tip of its own reachable set), step 1 is loose around the turn. Then one
+   slot m is branched on: the cells C of a partition of S_m's bounding box each give a
+   bound with the extra constraint dist(q_n, C) <= |n - m| v_max dt for the slots within
+   ``PIVOT_WINDOW`` of m (the others keep their step-3 bound, which is valid for a
+   smaller set too), and the largest over the cells bounds every trajectory, since each
+   passes through one cell. Cells are split best first (the largest bound in four),
+   ``pivot_evals`` cells in all; a cell that misses S_m or empties a slot's set holds no
+   trajectory. The result is kept only if it is below the step-3 bound.
+
 Floating point: distances, gains and bounds are rounded outward by relative margins
 (``_REL``) far above the few ulps numpy's operations lose. Feasible designs as accepted
 by :func:`nlpsec.model.check_feasible` may exceed each constraint by ``feas_tol``
@@ -58,6 +69,7 @@ Symbols: ``S_n`` reachable set of slot n; ``λ`` ("lam") multiplier of (3a) [1/W
 
 from __future__ import annotations
 
+import heapq
 import math
 import time
 from dataclasses import dataclass, field
@@ -69,9 +81,9 @@ from .scenario import Scenario
 
 __all__ = ["Bound", "BOUND_STATUSES", "upper_bound"]
 
-#: ``optimal``: every slot's branch and bound closed to the tolerance and the λ search
-#: converged. ``max_iter``: a limit stopped a branch and bound; the value is still a valid
-#: (looser) bound. ``solver_error``: a non-finite number appeared; ``value`` is inf.
+#: ``optimal``: the branch and bound of every slot at the reported λ closed to the
+#: tolerance. ``max_iter``: a limit stopped it; the value is still a valid (looser)
+#: bound. ``solver_error``: a non-finite number appeared; ``value`` is inf.
 BOUND_STATUSES = ("optimal", "max_iter", "solver_error")
 
 # Relative outward-rounding margin on every computed quantity (numpy's elementary
@@ -79,6 +91,10 @@ BOUND_STATUSES = ("optimal", "max_iter", "solver_error")
 _REL = 1e-11
 #: Tolerance of the branch and bounds that only steer the λ search.
 COARSE_RTOL = 1e-3
+#: Tolerance of the branch and bounds of the pivot cells (many cells, each a full bound).
+PIVOT_RTOL = 2e-4
+#: Slots within this many slots of the pivot get the pivot's constraint.
+PIVOT_WINDOW = 6
 
 
 @dataclass(frozen=True)
@@ -151,10 +167,7 @@ class _Slots:
     """The per-slot relaxation of one scenario: discs, power range, coefficients."""
 
     N: int
-    q_i: np.ndarray          # (2,) disc centres [m]
-    q_f: np.ndarray
-    r_i: np.ndarray          # (N,) radii [m]
-    r_f: np.ndarray
+    discs: tuple             # ((centre (2,) [m], radius per slot (N,) [m]), ...): S_n
     bob: np.ndarray
     eve: np.ndarray
     h2: float                # H^2 [m^2]
@@ -164,6 +177,7 @@ class _Slots:
     c_b: float
     c_e: float
     scale: float             # length scale of the q-split rule [m]
+    step_relaxed: float      # longest move v_max dt, widened by feas_tol [m]
 
     @classmethod
     def of(cls, scenario: Scenario, feas_tol: float) -> "_Slots":
@@ -175,13 +189,13 @@ class _Slots:
         r_i = k * grow + feas_tol * step
         r_f = (n - 1 - k) * grow + feas_tol * step
         c_b, c_e = dispersion_coefficients(scenario)
+        discs = ((np.asarray(scenario.q_start, float), r_i * (1 + _REL)),
+                 (np.asarray(scenario.q_end, float), r_f * (1 + _REL)))
         return cls(
-            N=n, q_i=np.asarray(scenario.q_start, float), q_f=np.asarray(scenario.q_end, float),
-            r_i=r_i * (1 + _REL), r_f=r_f * (1 + _REL),
-            bob=np.asarray(scenario.bob, float), eve=np.asarray(scenario.eve, float),
+            N=n, discs=discs, bob=np.asarray(scenario.bob, float), eve=np.asarray(scenario.eve, float),
             h2=scenario.H**2, xi0=scenario.xi0,
             p_max=scenario.p_max * (1.0 + feas_tol), p_avg=scenario.p_avg * (1.0 + feas_tol),
-            c_b=c_b, c_e=c_e, scale=scenario.H,
+            c_b=c_b, c_e=c_e, scale=scenario.H, step_relaxed=grow,
         )
 
     def rate(self, x, y, p):
@@ -237,33 +251,66 @@ def _box_bound(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1) -> np.ndarray:
     return best
 
 
-def _misses_discs(s: _Slots, slot, x0, x1, y0, y1) -> np.ndarray:
-    """True where the box certainly misses S_n (farther than a radius from a centre)."""
-    di, _ = _dist2_range(x0, x1, y0, y1, s.q_i)
-    df, _ = _dist2_range(x0, x1, y0, y1, s.q_f)
-    ri, rf = s.r_i[slot], s.r_f[slot]
-    return (di * (1 - _REL) > ri * ri) | (df * (1 - _REL) > rf * rf)
+def _box_dist2(x0, x1, y0, y1, bx0, bx1, by0, by1):
+    """Exact squared distance between boxes [x0, x1] x [y0, y1] and [bx0, bx1] x [by0, by1]."""
+    dx = np.maximum(np.maximum(bx0 - x1, x0 - bx1), 0.0)
+    dy = np.maximum(np.maximum(by0 - y1, y0 - by1), 0.0)
+    return dx * dx + dy * dy
 
 
-def _feasible_point(s: _Slots, slot, x, y):
-    """Move (x, y) into S_n by projecting onto each disc in turn; mask of success."""
-    for c, r in ((s.q_i, s.r_i[slot] / (1 + _REL)), (s.q_f, s.r_f[slot] / (1 + _REL))):
+def _misses_discs(s: _Slots, slot, x0, x1, y0, y1, pivot=None) -> np.ndarray:
+    """True where the box certainly misses S_n (farther than a radius from a centre),
+    or, with ``pivot`` = (bx0, bx1, by0, by1, rho) per box, is farther than rho from the
+    pivot box."""
+    miss = np.zeros(np.shape(x0), dtype=bool)
+    for c, r in s.discs:
+        d2, _ = _dist2_range(x0, x1, y0, y1, c)
+        miss |= d2 * (1 - _REL) > r[slot] ** 2
+    if pivot is not None:
+        bx0, bx1, by0, by1, rho = pivot
+        miss |= _box_dist2(x0, x1, y0, y1, bx0, bx1, by0, by1) * (1 - _REL) > rho**2
+    return miss
+
+
+def _feasible_point(s: _Slots, slot, x, y, pivot=None):
+    """Move (x, y) into S_n (and the pivot set) by projecting onto each set in turn;
+    mask of success. The sets are shrunk by the rounding margin, so an accepted point is
+    in them."""
+    if pivot is not None:
+        bx0, bx1, by0, by1, rho = pivot
+        nx, ny = np.clip(x, bx0, bx1), np.clip(y, by0, by1)
+        d = np.hypot(x - nx, y - ny)
+        out = d > rho
+        f = np.where(out, rho / np.where(out, d, 1.0) * (1 - 1e-12), 1.0)
+        x, y = nx + (x - nx) * f, ny + (y - ny) * f
+    for c, r in s.discs:
+        r = r[slot] / (1 + _REL)
         dx, dy = x - c[0], y - c[1]
         d = np.hypot(dx, dy)
         out = d > r
         f = np.where(out, r / np.where(out, d, 1.0) * (1 - 1e-12), 1.0)
         x, y = c[0] + dx * f, c[1] + dy * f
-    ok = ((x - s.q_i[0]) ** 2 + (y - s.q_i[1]) ** 2 <= (s.r_i[slot] / (1 + _REL)) ** 2) & (
-        (x - s.q_f[0]) ** 2 + (y - s.q_f[1]) ** 2 <= (s.r_f[slot] / (1 + _REL)) ** 2)
+    ok = np.ones(np.shape(x), dtype=bool)
+    for c, r in s.discs:
+        ok &= (x - c[0]) ** 2 + (y - c[1]) ** 2 <= (r[slot] / (1 + _REL)) ** 2
+    if pivot is not None:
+        ok &= _box_dist2(x, x, y, y, bx0, bx1, by0, by1) <= (rho / (1 + _REL)) ** 2
     return x, y, ok
 
 
-def _initial_boxes(s: _Slots, g_slot, g_p0, g_p1, splits_q: int, splits_p: int):
-    """splits_q^2 * splits_p boxes per group covering S_n's bounding box x [p0, p1]."""
-    x_lo = np.maximum(s.q_i[0] - s.r_i, s.q_f[0] - s.r_f)[g_slot]
-    x_hi = np.minimum(s.q_i[0] + s.r_i, s.q_f[0] + s.r_f)[g_slot]
-    y_lo = np.maximum(s.q_i[1] - s.r_i, s.q_f[1] - s.r_f)[g_slot]
-    y_hi = np.minimum(s.q_i[1] + s.r_i, s.q_f[1] + s.r_f)[g_slot]
+def _initial_boxes(s: _Slots, g_slot, g_p0, g_p1, splits_q: int, splits_p: int, g_pivot=None):
+    """splits_q^2 * splits_p boxes per group covering S_n's bounding box x [p0, p1]
+    (intersected with the pivot set's bounding box)."""
+    x_lo = np.max([c[0] - r for c, r in s.discs], axis=0)[g_slot]
+    x_hi = np.min([c[0] + r for c, r in s.discs], axis=0)[g_slot]
+    y_lo = np.max([c[1] - r for c, r in s.discs], axis=0)[g_slot]
+    y_hi = np.min([c[1] + r for c, r in s.discs], axis=0)[g_slot]
+    if g_pivot is not None:
+        bx0, bx1, by0, by1, rho = g_pivot
+        x_lo, x_hi = np.maximum(x_lo, bx0 - rho), np.minimum(x_hi, bx1 + rho)
+        y_lo, y_hi = np.maximum(y_lo, by0 - rho), np.minimum(y_hi, by1 + rho)
+        # an empty intersection: keep a valid (reversed-free) box, the miss test drops it
+        x_hi, y_hi = np.maximum(x_hi, x_lo), np.maximum(y_hi, y_lo)
     tq = np.linspace(0.0, 1.0, splits_q + 1)
     tp = np.linspace(0.0, 1.0, splits_p + 1)
     ix, iy, ip = (a.ravel() for a in np.meshgrid(
@@ -282,40 +329,55 @@ def _initial_boxes(s: _Slots, g_slot, g_p0, g_p1, splits_q: int, splits_p: int):
 
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float, atol: float,
-                      max_boxes: int, max_rounds: int, splits_q: int = 4, splits_p: int = 4):
+                      max_boxes: int, max_rounds: int, splits_q: int = 4, splits_p: int = 4,
+                      g_pivot=None):
     """Certified bounds on max over q ∈ S_n, P ∈ [p0, p1] of [R(q, P)]^+ - λP (step 3),
-    for each group (n, p0, p1) given as arrays ``g_slot``, ``g_p0``, ``g_p1``.
+    for each group (n, p0, p1) given as arrays ``g_slot``, ``g_p0``, ``g_p1``; with
+    ``g_pivot`` = (bx0, bx1, by0, by1, rho) arrays, group g also requires q within
+    rho[g] of the box [bx0, bx1] x [by0, by1] (see :func:`_pivot_search`).
 
-    Returns (upper, lower, P of the lower value, boxes examined, closed) with one entry
-    per group; ``lower`` are values of feasible points; ``closed`` is False if a limit
-    stopped the search (``upper`` is still valid).
+    Returns a dict with, per group, ``upper``, ``lower`` (values of feasible points) and
+    the point of the lower value (``arg_x``, ``arg_y``, ``arg_p``), plus ``boxes``
+    examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
+    valid). A group whose set is empty gets ``upper = -inf``.
     """
-    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_p0, g_p1, splits_q, splits_p)
-    # [R]^+ - λP >= -λ p0 at P = p0, anywhere in S_n (not empty)
-    lower = -lam * g_p0.astype(float)
+    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_p0, g_p1, splits_q, splits_p, g_pivot)
+    lower = np.full(g_slot.size, -np.inf)
     arg_p = g_p0.astype(float).copy()
-    upper = lower.copy()             # largest bound of a box dropped for being close
+    arg_x = np.full(g_slot.size, np.nan)
+    arg_y = np.full(g_slot.size, np.nan)
+    upper = np.full(g_slot.size, -np.inf)   # largest bound of a box dropped for being close
+    empty = np.ones(g_slot.size, dtype=bool)
     examined = 0
     closed = True
     for _ in range(max_rounds):
         slot = g_slot[grp]
-        keep = ~_misses_discs(s, slot, x0, x1, y0, y1)
+        piv = None if g_pivot is None else tuple(a[grp] for a in g_pivot)
+        keep = ~_misses_discs(s, slot, x0, x1, y0, y1, piv)
         grp, slot, x0, x1, y0, y1, p0, p1 = (a[keep] for a in (grp, slot, x0, x1, y0, y1, p0, p1))
         if grp.size == 0:
             break
         examined += grp.size
         ub = _box_bound(s, lam, x0, x1, y0, y1, p0, p1)
-        # feasible values: the box centre moved into S_n, at the middle power
-        cx, cy, ok = _feasible_point(s, slot, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        # feasible values: the box centre moved into the set, at the middle power and at
+        # the lowest (where [R]^+ - λP >= -λ p0)
+        piv = None if g_pivot is None else tuple(a[grp] for a in g_pivot)
+        cx, cy, ok = _feasible_point(s, slot, 0.5 * (x0 + x1), 0.5 * (y0 + y1), piv)
+        empty[grp[ok]] = False
         pc = 0.5 * (p0 + p1)
-        val = np.where(ok, s.rate(cx, cy, pc) - lam * pc, -np.inf)
+        at_mid = s.rate(cx, cy, pc) - lam * pc
+        use_mid = at_mid >= -lam * p0
+        val = np.where(ok, np.where(use_mid, at_mid, -lam * p0), -np.inf)
+        p_val = np.where(use_mid, pc, p0)
         order = np.lexsort((val, grp))
         last = np.r_[grp[order][1:] != grp[order][:-1], True]
         best_idx = order[last]
         better = val[best_idx] > lower[grp[best_idx]]
-        lower[grp[best_idx][better]] = val[best_idx][better]
-        arg_p[grp[best_idx][better]] = pc[best_idx][better]
-        done = ub <= lower[grp] + atol + rtol * np.abs(lower[grp])
+        gi, bi = grp[best_idx][better], best_idx[better]
+        lower[gi], arg_p[gi], arg_x[gi], arg_y[gi] = val[bi], p_val[bi], cx[bi], cy[bi]
+        # no feasible point yet: compare with the group's floor -λ p0 instead of -inf
+        ref = np.where(np.isfinite(lower[grp]), lower[grp], -lam * g_p0[grp])
+        done = ub <= ref + atol + rtol * np.abs(ref)
         if np.any(done):
             np.maximum.at(upper, grp[done], ub[done])
         live = ~done
@@ -344,8 +406,11 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float,
         if grp.size:
             closed = False
             np.maximum.at(upper, grp, _box_bound(s, lam, x0, x1, y0, y1, p0, p1))
+    # a group with a feasible point is worth at least -λ p0 ([R]^+ >= 0 at P = p0)
+    upper = np.where(empty & ~np.isfinite(upper), upper, np.maximum(upper, -lam * g_p0))
     upper = np.maximum(upper, lower)
-    return upper, lower, arg_p, examined, closed
+    return {"upper": upper, "lower": lower, "arg_p": arg_p, "arg_x": arg_x, "arg_y": arg_y,
+            "boxes": examined, "closed": closed}
 
 
 def _slot_duals(s: _Slots, lam: float, **limits):
@@ -371,6 +436,7 @@ def upper_bound(
     max_boxes: int = 4_000_000,
     max_rounds: int = 200,
     feas_tol: float = 1e-6,
+    pivot_evals: int = 384,
 ) -> Bound:
     """A certified upper bound on the optimal AESR of problem (7) [bits/channel use].
 
@@ -391,6 +457,10 @@ def upper_bound(
     feas_tol : float
         The relative constraint tolerance of the designs the bound must cover
         (:func:`nlpsec.model.check_feasible`'s default).
+    pivot_evals : int
+        Cells of the pivot search (:func:`_pivot_search`) at most, run when the slots'
+        relaxed optima are more than one move apart (short flights that turn before
+        reaching Bob); 0 turns it off.
 
     Returns
     -------
@@ -405,8 +475,9 @@ def upper_bound(
             raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     if lam is not None and not (math.isfinite(lam) and lam >= 0):
         raise ValueError(f"lam must be a finite number >= 0 [1/W], got {lam!r}")
-    for name, value in (("lam_iters", lam_iters), ("max_boxes", max_boxes), ("max_rounds", max_rounds)):
-        if int(value) != value or value < (0 if name == "lam_iters" else 1):
+    for name, value in (("lam_iters", lam_iters), ("max_boxes", max_boxes), ("max_rounds", max_rounds),
+                        ("pivot_evals", pivot_evals)):
+        if int(value) != value or value < (0 if name in ("lam_iters", "pivot_evals") else 1):
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
 
     t0 = time.perf_counter()
@@ -418,8 +489,8 @@ def upper_bound(
 
     def certify(l: float, tol: float):
         if (l, tol) not in evals:
-            up, lo, arg_p, boxes, closed = _slot_duals(s, l, rtol=tol, **limits)
-            evals[l, tol] = (_dual_value(s, l, up, scenario.eps_bob), up, lo, arg_p, boxes, closed)
+            bb = _slot_duals(s, l, rtol=tol, **limits)
+            evals[l, tol] = (_dual_value(s, l, bb["upper"], scenario.eps_bob), bb)
         return evals[l, tol]
 
     if lam is None:
@@ -428,7 +499,7 @@ def upper_bound(
         a, b = 0.0, _lambda_ceiling(s)
         for _ in range(lam_iters):
             mid = 0.5 * (a + b)
-            arg_p = certify(mid, coarse)[3]
+            arg_p = certify(mid, coarse)[1]["arg_p"]
             if s.p_avg - float(np.mean(arg_p)) > 0.0:
                 b = mid
             else:
@@ -437,23 +508,122 @@ def upper_bound(
     certify(lam, rtol)
     finite = [k for k in evals if math.isfinite(evals[k][0])] or list(evals)
     best_lam, best_tol = min(finite, key=lambda k: evals[k][0])
-    value, up, lo, _, _, closed = evals[best_lam, best_tol]
-    boxes = sum(e[4] for e in evals.values())
+    value, bb = evals[best_lam, best_tol]
+    boxes = sum(e[1]["boxes"] for e in evals.values())
+    closed = bb["closed"]
+    params = dict(rtol=rtol, atol=atol, lam_iters=lam_iters, max_boxes=max_boxes,
+                  max_rounds=max_rounds, feas_tol=feas_tol, lam_given=lam_given,
+                  coarse_rtol=coarse, lam_tried=sorted({k[0] for k in evals}),
+                  pivot_evals=pivot_evals, pivot_rtol=max(rtol, PIVOT_RTOL), dual_value=float(value))
+    pivot = _pivot_slot(s, bb) if pivot_evals and math.isfinite(value) else None
+    if pivot is not None:
+        pv = _pivot_search(s, best_lam, pivot, scenario.eps_bob, pivot_evals, bb["upper"],
+                           PIVOT_WINDOW, rtol=max(rtol, PIVOT_RTOL), **limits)
+        boxes += pv["boxes"]
+        closed = closed and pv["closed"]
+        params.update(pivot_slot=pivot, pivot_value=pv["value"], pivot_cells=pv["cells"],
+                      pivot_evaluated=pv["evaluated"])
+        value = min(value, pv["value"])
     if not math.isfinite(value):
         status, message = "solver_error", "a non-finite bound appeared"
         value = math.inf
     elif not closed:
         status, message = "max_iter", "a branch and bound hit max_boxes or max_rounds; the bound is valid but looser"
     else:
-        status, message = "optimal", f"{len(evals)} multipliers tried"
-    params = dict(rtol=rtol, atol=atol, lam_iters=lam_iters, max_boxes=max_boxes,
-                  max_rounds=max_rounds, feas_tol=feas_tol, lam_given=lam_given,
-                  coarse_rtol=coarse, lam_tried=sorted({k[0] for k in evals}))
+        status = "optimal"
+        message = f"{len(evals)} multipliers tried" + (
+            f"; pivot slot {pivot}: {params['pivot_evaluated']} cells evaluated" if pivot is not None else "")
     return Bound(
-        value=float(value), status=status, lam=float(best_lam), slot_values=up, slot_lower=lo,
-        params=params, boxes=int(boxes), wall_time=time.perf_counter() - t0,
+        value=float(value), status=status, lam=float(best_lam), slot_values=bb["upper"],
+        slot_lower=bb["lower"], params=params, boxes=int(boxes), wall_time=time.perf_counter() - t0,
         message=message, scenario=scenario,
     )
+
+
+def _pivot_slot(s: _Slots, bb: dict) -> int | None:
+    """The slot whose best point is farthest from its neighbours' beyond one move, or
+    None when every slot's best point is within 1.5 moves of its neighbours' (then the
+    slots' relaxed optima nearly form a path and a pivot gains little).
+    """
+    x, y = bb["arg_x"], bb["arg_y"]
+    ok = np.isfinite(x) & np.isfinite(y) & (bb["lower"] > 0)
+    gap = np.hypot(np.diff(x), np.diff(y)) - s.step_relaxed
+    gap = np.where(ok[1:] & ok[:-1], gap, -np.inf)
+    # half a move: incumbents are only near-optimal, so hovering or travelling slots
+    # can be a little over one move apart without any real conflict
+    if gap.size == 0 or not np.max(gap) > 0.5 * s.step_relaxed:
+        return None
+    k = int(np.argmax(gap))
+    return k + 1 if k + 1 < s.N - 1 else k
+
+
+def _pivot_values(s: _Slots, lam: float, m: int, cells: np.ndarray, eps_bob: float,
+                  plain: np.ndarray, window: int, **limits):
+    """The bound of step 2 for each pivot cell (rows of ``cells``: x0, x1, y0, y1 [m]):
+    every trajectory with q_m in the cell has q_n within |n - m| moves of the cell.
+
+    Slots more than ``window`` slots from m keep their ``plain`` bound g_n (valid: their
+    set only shrinks), which saves most of the work where the pivot constrains little.
+    """
+    near = np.flatnonzero(np.abs(np.arange(s.N) - m) <= window)
+    n, k = near.size, cells.shape[0]
+    g_slot = np.tile(near, k)
+    cell = np.repeat(np.arange(k), n)
+    rho = np.abs(g_slot - m) * s.step_relaxed * (1 + _REL)
+    g_pivot = (cells[cell, 0], cells[cell, 1], cells[cell, 2], cells[cell, 3], rho)
+    bb = _branch_and_bound(s, lam, g_slot, np.zeros(n * k), np.full(n * k, s.p_max),
+                           g_pivot=g_pivot, **limits)
+    up = np.tile(plain, (k, 1))
+    up[:, near] = np.minimum(bb["upper"].reshape(k, n), plain[near])
+    values = np.array([_dual_value(s, lam, row, eps_bob) if np.all(np.isfinite(row)) else -np.inf
+                       for row in up])
+    return values, bb["boxes"], bb["closed"]
+
+
+def _pivot_search(s: _Slots, lam: float, m: int, eps_bob: float, budget: int,
+                  plain: np.ndarray, window: int, **limits) -> dict:
+    """Branch on where slot m is: a tighter bound than step 1 for short flights.
+
+    The cells partition S_m's bounding box; for a cell C, every feasible trajectory with
+    q_m ∈ C has |q_n - q_m| <= |n - m| v_max dt, so q_n lies within that distance of C.
+    Adding that set to every slot's S_n gives a valid bound for the trajectories through
+    C, and the largest over the cells bounds them all. Best first: the cell with the
+    largest bound is split in four, ``budget`` cells evaluated in all. Cells that miss
+    S_m (or make a slot's set empty) hold no trajectory and are dropped.
+    """
+    discs_m = [(c, r[m]) for c, r in s.discs]
+    x_lo = max(c[0] - r for c, r in discs_m)
+    x_hi = min(c[0] + r for c, r in discs_m)
+    y_lo = max(c[1] - r for c, r in discs_m)
+    y_hi = min(c[1] + r for c, r in discs_m)
+    tx, ty = np.linspace(x_lo, x_hi, 5), np.linspace(y_lo, y_hi, 5)
+    cells = np.array([(tx[i], tx[i + 1], ty[j], ty[j + 1]) for i in range(4) for j in range(4)])
+    leaves: list[tuple[float, tuple]] = []
+    boxes, closed, evaluated = 0, True, 0
+
+    def add(batch):
+        nonlocal boxes, closed, evaluated
+        batch = np.asarray(batch, dtype=float)
+        slot_m = np.full(batch.shape[0], m)
+        batch = batch[~_misses_discs(s, slot_m, *batch.T)]
+        if batch.size == 0:
+            return
+        values, b, c = _pivot_values(s, lam, m, batch, eps_bob, plain, window, **limits)
+        boxes += b
+        closed = closed and c
+        evaluated += batch.shape[0]
+        for v, cell in zip(values, batch):
+            if v > -np.inf:
+                heapq.heappush(leaves, (-v, tuple(cell)))
+
+    add(cells)
+    while leaves and evaluated < budget:
+        _, (x0, x1, y0, y1) = heapq.heappop(leaves)
+        xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        add([(x0, xm, y0, ym), (xm, x1, y0, ym), (x0, xm, ym, y1), (xm, x1, ym, y1)])
+    value = -leaves[0][0] if leaves else -np.inf
+    return {"value": float(value), "boxes": boxes, "closed": closed, "evaluated": evaluated,
+            "cells": len(leaves)}
 
 
 def _lambda_ceiling(s: _Slots) -> float:

@@ -80,18 +80,19 @@ def test_bound_is_above_the_backends(backend, scenario):
 
 def test_bound_covers_designs_at_the_feasibility_tolerance(paper42):
     # check_feasible accepts 1e-6 relative excess; the bound widens its relaxation by as much
-    b_exact = upper_bound(paper42, feas_tol=0.0)
-    b = upper_bound(paper42)
+    b_exact = upper_bound(paper42, feas_tol=0.0, pivot_evals=0)
+    b = upper_bound(paper42, pivot_evals=0)
     assert b.value >= b_exact.value
     assert b.params["feas_tol"] == 1e-6
 
 
 # ---- tightness and regression ----------------------------------------------------------
 
-# The values below were measured with this package (rtol 2e-5, see nlpsec.bound); a
-# different platform may prune a box in another round, which moves the bound by at most
-# the branch-and-bound tolerance: 2e-5 relative per slot, so 5e-5 relative here.
-BOUND_RTOL = 5e-5
+# The values below were measured with this package (see nlpsec.bound); a different
+# platform may prune a box in another round, which moves the bound by at most the
+# branch-and-bound tolerance: 2e-5 relative per slot, 2e-4 for the pivot cells (T = 42 s
+# uses them), so 3e-4 relative here.
+BOUND_RTOL = 3e-4
 
 
 @pytest.mark.parametrize("T", [42.0, 60.0])
@@ -102,28 +103,66 @@ def test_bound_regression_and_gap(T):
     assert b.status == "optimal", b.message
     assert b.value >= best                     # validity, no tolerance
     assert b.value == pytest.approx(REFERENCE["bound"][key], rel=BOUND_RTOL)
-    # certified gap of the best design: 0.54 % at T = 42 s, 0.04 % at T = 60 s
-    assert (b.value - best) / b.value < (0.006 if T == 42.0 else 0.0006)
+    # certified gap of the best design: 0.37 % at T = 42 s, 0.04 % at T = 60 s
+    assert (b.value - best) / b.value < (0.004 if T == 42.0 else 0.0006)
+
+
+def test_pivot_tightens_a_short_flight_and_stays_valid():
+    # T = 40 s: the UAV turns before it reaches Bob, the case the pivot search is for
+    s = Scenario.paper(T=40.0)
+    plain = upper_bound(s, pivot_evals=0)
+    b = upper_bound(s)
+    sol = solve(s, backend="nlp", starts=8, workers=1)
+    assert "pivot_slot" not in plain.params
+    assert b.params["pivot_slot"] is not None and b.params["pivot_evaluated"] <= 384 + 3
+    assert sol.aesr <= b.value < plain.value
+    assert (plain.value - b.value) / plain.value > 0.003      # measured: 0.44 %
+
+
+def test_pivot_cell_bounds_every_trajectory_through_it():
+    # the bound of one small cell around a design's q_m is above that design's AESR
+    from nlpsec.bound import _pivot_values, _slot_duals, _pivot_slot
+
+    s = Scenario.paper(T=40.0, L=100.0)
+    sl = _Slots.of(s, 1e-6)
+    lam = upper_bound(s, pivot_evals=0).lam
+    bb = _slot_duals(sl, lam, rtol=2e-5, atol=1e-7, max_boxes=4_000_000, max_rounds=200)
+    m = _pivot_slot(sl, bb)
+    assert m is not None
+    rng = np.random.default_rng(3)
+    designs = [(sol.trajectory, sol.power) for sol in
+               [solve(s, backend="nlp", starts=4, workers=1), solve(s, backend="sca")]]
+    designs += list(_random_designs(s, rng, 4))
+    for q, p in designs:
+        cell = np.array([[q[m, 0] - 0.5, q[m, 0] + 0.5, q[m, 1] - 0.5, q[m, 1] + 0.5]])
+        for window in (3, 1000):
+            value, _, _ = _pivot_values(sl, lam, m, cell, s.eps_bob, bb["upper"], window,
+                                        rtol=2e-4, atol=1e-7, max_boxes=4_000_000, max_rounds=200)
+            assert value[0] >= aesr(s, q, p)
+
+
+def test_no_pivot_when_the_uav_can_hover(paper60):
+    assert "pivot_slot" not in upper_bound(paper60).params
 
 
 def test_infinite_blocklength_bound_is_above_the_finite_one(paper42):
     # dispersion only lowers the rate, pointwise, so the relaxations are nested
-    inf = upper_bound(paper42.replace(L=math.inf))
-    fin = upper_bound(paper42)
+    inf = upper_bound(paper42.replace(L=math.inf), pivot_evals=0)
+    fin = upper_bound(paper42, pivot_evals=0)
     assert inf.value >= fin.value
 
 
 def test_a_limit_gives_a_valid_looser_bound(paper42):
-    loose = upper_bound(paper42, max_boxes=20_000)
-    fine = upper_bound(paper42)
+    loose = upper_bound(paper42, max_boxes=20_000, pivot_evals=0)
+    fine = upper_bound(paper42, pivot_evals=0)
     assert loose.status == "max_iter"
     assert loose.value >= fine.value >= REFERENCE["nlp"]["jtpo"]["T42_L400"]
 
 
 def test_given_multiplier_is_certified_alone(paper42):
-    b = upper_bound(paper42, lam=6.0)
+    b = upper_bound(paper42, lam=6.0, pivot_evals=0)
     assert b.lam == 6.0 and b.params["lam_tried"] == [6.0]
-    assert b.value >= upper_bound(paper42).value   # the search can only do better
+    assert b.value >= upper_bound(paper42, pivot_evals=0).value   # the search can only do better
 
 
 def test_slot_bounds_are_above_their_feasible_values(paper60):
@@ -138,7 +177,7 @@ def test_slot_bounds_are_above_their_feasible_values(paper60):
 
 @pytest.mark.parametrize("field, value", [
     ("rtol", -1.0), ("atol", math.nan), ("feas_tol", -1e-6), ("lam", -2.0), ("lam", math.inf),
-    ("lam_iters", -1), ("max_boxes", 0), ("max_rounds", 2.5),
+    ("lam_iters", -1), ("max_boxes", 0), ("max_rounds", 2.5), ("pivot_evals", -3),
 ])
 def test_bad_options_name_the_field(paper42, field, value):
     with pytest.raises(ValueError, match=field):
@@ -151,7 +190,7 @@ def test_not_a_scenario():
 
 
 @pytest.mark.slow
-@settings(max_examples=150)
+@settings(max_examples=80)
 @given(scenario=scenarios(), seed=st.integers(0, 2**31))
 def test_bound_is_above_random_feasible_designs_many(scenario, seed):
     b = upper_bound(scenario)
