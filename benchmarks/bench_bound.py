@@ -2,9 +2,10 @@
 
     python benchmarks/bench_bound.py [--repeat 3]
 
-Paper scenario, T = 60 s, L = 400, dt = T / N. Medians over repeats, one core (the
-bound is numpy only). "boxes" counts every box the branch and bounds examined, over
-the whole λ search.
+Paper scenario, L = 400, dt = T / N, at T = 60 s (the UAV hovers: steps 1-3 only) and
+T = 40 s (it turns before Bob: the pivot search runs too). Medians over repeats, one
+core (the bound is numpy only). "boxes" counts every box the branch and bounds
+examined, over the whole λ search and the pivot cells.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ import time
 from nlpsec import Scenario, upper_bound
 
 
-def run(N: int, repeat: int):
-    s = Scenario.paper(T=60.0, dt=60.0 / N)
+def run(T: float, N: int, repeat: int):
+    s = Scenario.paper(T=T, dt=T / N)
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
@@ -30,12 +31,16 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--N", type=int, nargs="+", default=[60, 120, 240])
+    ap.add_argument("--T", type=float, nargs="+", default=[60.0, 40.0])
     args = ap.parse_args(argv)
-    print("| N | wall [s] | boxes | bound | lambda [1/W] | status |")
-    print("|---|---|---|---|---|---|")
-    for N in args.N:
-        wall, b = run(N, args.repeat)
-        print(f"| {N} | {wall:.2f} | {b.boxes:,} | {b.value:.6f} | {b.lam:.3f} | {b.status} |")
+    print("| T [s] | N | wall [s] | boxes | bound | lambda [1/W] | pivot slot | status |")
+    print("|---|---|---|---|---|---|---|---|")
+    for T in args.T:
+        for N in args.N:
+            wall, b = run(T, N, args.repeat)
+            pivot = b.params.get("pivot_slot")
+            print(f"| {T:g} | {N} | {wall:.2f} | {b.boxes:,} | {b.value:.6f} | {b.lam:.3f} | "
+                  f"{'-' if pivot is None else pivot} | {b.status} |")
 
 
 if __name__ == "__main__":

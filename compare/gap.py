@@ -135,9 +135,11 @@ def bound_record(scenario: Scenario) -> dict:
         b = nlpsec.upper_bound(scenario)
     except Exception as exc:  # a crash is that case's bound status, the solves stand
         return {"value": None, "status": "solver_error", "message": f"{type(exc).__name__}: {exc}",
-                "lam": None, "boxes": 0, "wall_time": time.perf_counter() - t0}
+                "lam": None, "boxes": 0, "wall_time": time.perf_counter() - t0,
+                "dual_value": None, "pivot_slot": None}
     return {"value": b.value if math.isfinite(b.value) else None, "status": b.status, "message": b.message,
-            "lam": b.lam, "boxes": b.boxes, "wall_time": b.wall_time}
+            "lam": b.lam, "boxes": b.boxes, "wall_time": b.wall_time,
+            "dual_value": b.params.get("dual_value"), "pivot_slot": b.params.get("pivot_slot")}
 
 
 def _row(scenario: Scenario, sol) -> dict:

@@ -115,7 +115,10 @@ class Bound:
         Best feasible values of the slot problems found (so ``slot_values - slot_lower``
         is each slot's branch-and-bound gap).
     params : dict
-        The method's parameters (tolerances, limits, λ search).
+        The method's parameters (tolerances, limits, the λ tried) and what it did:
+        ``dual_value`` (the bound of steps 1-3) and, when the pivot search ran,
+        ``pivot_slot``, ``pivot_value``, ``pivot_evaluated`` (cells) and ``pivot_cells``
+        (leaves left).
     boxes : int
         Boxes examined by all branch and bounds.
     wall_time : float
