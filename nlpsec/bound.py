@@ -461,9 +461,10 @@ def upper_bound(
         The relative constraint tolerance of the designs the bound must cover
         (:func:`nlpsec.model.check_feasible`'s default).
     pivot_evals : int
-        Cells of the pivot search (:func:`_pivot_search`) at most, run when the slots'
-        relaxed optima are more than one move apart (short flights that turn before
-        reaching Bob); 0 turns it off.
+        Cells the pivot search (:func:`_pivot_search`) evaluates (up to 3 more: cells
+        are split in four). It runs when two consecutive slots' relaxed optima are more
+        than 1.5 moves apart (short flights that turn before reaching Bob); 0 turns it
+        off.
 
     Returns
     -------
