@@ -61,7 +61,7 @@ _IPOPT_STATUS = {
     "Infeasible_Problem_Detected": "infeasible",
 }
 
-_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "polish": 3, "verbose": False, "coarse": 60}
+_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "polish": 6, "verbose": False, "coarse": 60}
 
 # Ipopt's initial barrier parameter for a start that is already near a solution (the
 # resampled coarse solution): the default 0.1 first pushes the point away from it.
@@ -335,7 +335,7 @@ def solve(
     **options
         ``max_iter`` (Ipopt, default 3000), ``tol`` (default 1e-9), ``polish``
         (how many of the best distinct local optima get the active-set local search
-        of :func:`_polish`, default 3; 0 turns it off), ``coarse`` (when N > 2 *
+        of :func:`_polish`, default 6; 0 turns it off), ``coarse`` (when N > 2 *
         coarse, each start is first solved on ``coarse`` slots and refined on N, see
         :func:`_ipopt_coarse_to_fine`; default 60, 0 turns it off), ``verbose``.
     """
