@@ -119,53 +119,47 @@ def fig_aesr_vs_T(out, cases, made):
     _save(fig, out, "fig4_aesr_vs_T.png", made)
 
 
-def fig_gap_vs_T(out, cases, made):
-    Ls, groups = _by_L(cases)
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    plotted = False
-    for L in Ls:
-        for scheme in ("jtpo", "poft", "ftp-inf"):
-            pts = [(c["scenario"]["T"], r["gap_pct"]) for c in groups[L] for r in c["rows"]
-                   if r["scheme"] == scheme and r["backend"] == "nlp" and r.get("gap_pct") is not None]
-            if pts:
-                t, g = zip(*pts)
-                ax.plot(t, g, STYLE[scheme], marker="o", label=f"{scheme}, L = {'inf' if math.isinf(L) else f'{L:g}'}")
-                plotted = True
-    if not plotted:
-        plt.close(fig)
-        return
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("flight period T [s]")
-    ax.set_ylabel("gap (AESR_nlp - AESR_sca) / AESR_nlp [%]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    _save(fig, out, "gap_vs_T.png", made)
-
-
-def fig_certified_gap_vs_T(out, cases, made):
-    """(bound - AESR) / bound of every backend's jtpo design against T, one line per L."""
+def _pct_vs_T(out, cases, made, key, series, ylabel, name, title=None):
+    """``row[key]`` [%] against T: for each L (its index i) and each (scheme, backend,
+    plot style, label) in ``series(i)``, one line; nothing written when nothing to plot."""
     Ls, groups = _by_L(cases)
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     plotted = False
     for i, L in enumerate(Ls):
-        for backend in ("nlp", "sca"):
-            pts = [(c["scenario"]["T"], r["certified_gap"]) for c in groups[L] for r in c["rows"]
-                   if r["scheme"] == "jtpo" and r["backend"] == backend and r.get("certified_gap") is not None]
+        for scheme, backend, style, label in series(i):
+            pts = [(c["scenario"]["T"], r[key]) for c in groups[L] for r in c["rows"]
+                   if r["scheme"] == scheme and r["backend"] == backend and r.get(key) is not None]
             if pts:
                 t, g = zip(*pts)
-                ax.plot(t, g, "-" if backend == "nlp" else "--", marker=MARK[backend], color=f"C{i}",
-                        label=f"jtpo {backend}, L = {'inf' if math.isinf(L) else f'{L:g}'}")
+                ax.plot(t, g, label=f"{label}, L = {'inf' if math.isinf(L) else f'{L:g}'}", **style)
                 plotted = True
     if not plotted:
         plt.close(fig)
         return
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("flight period T [s]")
-    ax.set_ylabel("certified gap (bound - AESR) / bound [%]")
-    ax.set_title("distance from the global optimum, at most")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    _save(fig, out, "certified_gap_vs_T.png", made)
+    _save(fig, out, name, made)
+
+
+def fig_gap_vs_T(out, cases, made):
+    """(AESR_nlp - AESR_sca) / AESR_nlp of every scheme against T, one line per L."""
+    _pct_vs_T(out, cases, made, "gap_pct",
+              lambda i: [(s, "nlp", {"linestyle": STYLE[s], "marker": "o"}, s) for s in ("jtpo", "poft", "ftp-inf")],
+              "gap (AESR_nlp - AESR_sca) / AESR_nlp [%]", "gap_vs_T.png")
+
+
+def fig_certified_gap_vs_T(out, cases, made):
+    """(bound - AESR) / bound of every backend's jtpo design against T, one line per L."""
+    _pct_vs_T(out, cases, made, "certified_gap",
+              lambda i: [("jtpo", b, {"linestyle": "-" if b == "nlp" else "--", "marker": MARK[b], "color": f"C{i}"},
+                          f"jtpo {b}") for b in ("nlp", "sca")],
+              "certified gap (bound - AESR) / bound [%]", "certified_gap_vs_T.png",
+              title="distance from the global optimum, at most")
 
 
 def fig_multistart(out, cases, made):

@@ -76,7 +76,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .model import LN2, dispersion_coefficients
+from .model import LN2, dispersion_coefficients, rate_bracket, snr
 from .scenario import Scenario
 
 __all__ = ["Bound", "BOUND_STATUSES", "upper_bound"]
@@ -93,6 +93,9 @@ _REL = 1e-11
 COARSE_RTOL = 1e-3
 #: Tolerance of the branch and bounds of the pivot cells (many cells, each a full bound).
 PIVOT_RTOL = 2e-4
+# Initial boxes per group: a 4 x 4 grid in q times 4 power intervals.
+_SPLITS_Q = 4
+_SPLITS_P = 4
 #: Slots within this many slots of the pivot get the pivot's constraint.
 PIVOT_WINDOW = 6
 
@@ -151,7 +154,12 @@ class Bound:
 # ---------------------------------------------------------------------------
 
 def _sqrt_v(g: np.ndarray) -> np.ndarray:
-    """sqrt(V(γ)) of eq. (6), written sqrt(γ(γ+2))/(1+γ) (accurate at small γ)."""
+    """sqrt(V(γ)) of eq. (6), written sqrt(γ(γ+2))/(1+γ).
+
+    Not :func:`nlpsec.model.dispersion`: 1 - (1+γ)^-2 loses its digits at small γ, and
+    the square root turns that absolute error of 1e-16 into 1e-8, far above the
+    rounding margin the bounds rely on.
+    """
     return np.sqrt(g * (g + 2.0)) / (1.0 + g)
 
 
@@ -179,8 +187,8 @@ class _Slots:
     p_avg: float             # [W], widened by feas_tol
     c_b: float
     c_e: float
-    scale: float             # length scale of the q-split rule [m]
     step_relaxed: float      # longest move v_max dt, widened by feas_tol [m]
+    scenario: Scenario
 
     @classmethod
     def of(cls, scenario: Scenario, feas_tol: float) -> "_Slots":
@@ -198,14 +206,14 @@ class _Slots:
             N=n, discs=discs, bob=np.asarray(scenario.bob, float), eve=np.asarray(scenario.eve, float),
             h2=scenario.H**2, xi0=scenario.xi0,
             p_max=scenario.p_max * (1.0 + feas_tol), p_avg=scenario.p_avg * (1.0 + feas_tol),
-            c_b=c_b, c_e=c_e, scale=scenario.H, step_relaxed=grow,
+            c_b=c_b, c_e=c_e, step_relaxed=grow, scenario=scenario,
         )
 
     def rate(self, x, y, p):
-        """The bracket R(q, P) of eq. (4), exact (no relaxation)."""
-        db2 = (x - self.bob[0]) ** 2 + (y - self.bob[1]) ** 2 + self.h2
-        de2 = (x - self.eve[0]) ** 2 + (y - self.eve[1]) ** 2 + self.h2
-        return _f_bob(self.xi0 * p / db2, self.c_b) + _g_eve(self.xi0 * p / de2, self.c_e)
+        """The bracket R(q, P) of eq. (4) at points (x, y) [m], P [W], by the exact model
+        (used for the feasible values only, never for a bound)."""
+        g_b, g_e = snr(self.scenario, np.stack([x, y], axis=-1), p)
+        return rate_bracket(g_b, g_e, self.c_b, self.c_e)
 
 
 def _dist2_range(x0, x1, y0, y1, w):
@@ -301,9 +309,10 @@ def _feasible_point(s: _Slots, slot, x, y, pivot=None):
     return x, y, ok
 
 
-def _initial_boxes(s: _Slots, g_slot, g_p0, g_p1, splits_q: int, splits_p: int, g_pivot=None):
-    """splits_q^2 * splits_p boxes per group covering S_n's bounding box x [p0, p1]
-    (intersected with the pivot set's bounding box)."""
+def _initial_boxes(s: _Slots, g_slot, g_pivot=None):
+    """_SPLITS_Q^2 * _SPLITS_P boxes per group covering S_n's bounding box (intersected
+    with the pivot set's) x [0, P_max]."""
+    splits_q, splits_p = _SPLITS_Q, _SPLITS_P
     x_lo = np.max([c[0] - r for c, r in s.discs], axis=0)[g_slot]
     x_hi = np.min([c[0] + r for c, r in s.discs], axis=0)[g_slot]
     y_lo = np.max([c[1] - r for c, r in s.discs], axis=0)[g_slot]
@@ -327,26 +336,25 @@ def _initial_boxes(s: _Slots, g_slot, g_p0, g_p1, splits_q: int, splits_p: int, 
 
     x0, x1 = cut(x_lo, x_hi, tq, ix, splits_q - 1)
     y0, y1 = cut(y_lo, y_hi, tq, iy, splits_q - 1)
-    p0, p1 = cut(g_p0, g_p1, tp, ip, splits_p - 1)
+    p0, p1 = cut(np.zeros(g_slot.size), np.full(g_slot.size, s.p_max), tp, ip, splits_p - 1)
     return grp, x0, x1, y0, y1, p0, p1
 
 
-def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float, atol: float,
-                      max_boxes: int, max_rounds: int, splits_q: int = 4, splits_p: int = 4,
-                      g_pivot=None):
-    """Certified bounds on max over q ∈ S_n, P ∈ [p0, p1] of [R(q, P)]^+ - λP (step 3),
-    for each group (n, p0, p1) given as arrays ``g_slot``, ``g_p0``, ``g_p1``; with
-    ``g_pivot`` = (bx0, bx1, by0, by1, rho) arrays, group g also requires q within
-    rho[g] of the box [bx0, bx1] x [by0, by1] (see :func:`_pivot_search`).
+def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
+                      max_boxes: int, max_rounds: int, g_pivot=None):
+    """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
+    (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
+    by0, by1, rho) arrays, group g also requires q within rho[g] of the box
+    [bx0, bx1] x [by0, by1] (see :func:`_pivot_search`).
 
     Returns a dict with, per group, ``upper``, ``lower`` (values of feasible points) and
     the point of the lower value (``arg_x``, ``arg_y``, ``arg_p``), plus ``boxes``
     examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
     valid). A group whose set is empty gets ``upper = -inf``.
     """
-    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_p0, g_p1, splits_q, splits_p, g_pivot)
+    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot)
     lower = np.full(g_slot.size, -np.inf)
-    arg_p = g_p0.astype(float).copy()
+    arg_p = np.zeros(g_slot.size)
     arg_x = np.full(g_slot.size, np.nan)
     arg_y = np.full(g_slot.size, np.nan)
     upper = np.full(g_slot.size, -np.inf)   # largest bound of a box dropped for being close
@@ -378,8 +386,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float,
         better = val[best_idx] > lower[grp[best_idx]]
         gi, bi = grp[best_idx][better], best_idx[better]
         lower[gi], arg_p[gi], arg_x[gi], arg_y[gi] = val[bi], p_val[bi], cx[bi], cy[bi]
-        # no feasible point yet: compare with the group's floor -λ p0 instead of -inf
-        ref = np.where(np.isfinite(lower[grp]), lower[grp], -lam * g_p0[grp])
+        # no feasible point yet: compare with the floor 0 (P = 0) instead of -inf
+        ref = np.where(np.isfinite(lower[grp]), lower[grp], 0.0)
         done = ub <= ref + atol + rtol * np.abs(ref)
         if np.any(done):
             np.maximum.at(upper, grp[done], ub[done])
@@ -409,8 +417,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float,
         if grp.size:
             closed = False
             np.maximum.at(upper, grp, _box_bound(s, lam, x0, x1, y0, y1, p0, p1))
-    # a group with a feasible point is worth at least -λ p0 ([R]^+ >= 0 at P = p0)
-    upper = np.where(empty & ~np.isfinite(upper), upper, np.maximum(upper, -lam * g_p0))
+    # a group whose set is not certified empty is worth at least 0 (P = 0)
+    upper = np.where(empty & ~np.isfinite(upper), upper, np.maximum(upper, 0.0))
     upper = np.maximum(upper, lower)
     return {"upper": upper, "lower": lower, "arg_p": arg_p, "arg_x": arg_x, "arg_y": arg_y,
             "boxes": examined, "closed": closed}
@@ -418,8 +426,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, g_p0, g_p1, *, rtol: float,
 
 def _slot_duals(s: _Slots, lam: float, **limits):
     """g_n(λ) of step 2 for every slot: one group per slot, P ∈ [0, P_max]."""
-    n = s.N
-    return _branch_and_bound(s, lam, np.arange(n), np.zeros(n), np.full(n, s.p_max), **limits)
+    return _branch_and_bound(s, lam, np.arange(s.N), **limits)
 
 
 def _dual_value(s: _Slots, lam: float, slot_upper: np.ndarray, eps_bob: float) -> float:
@@ -575,8 +582,7 @@ def _pivot_values(s: _Slots, lam: float, m: int, cells: np.ndarray, eps_bob: flo
     cell = np.repeat(np.arange(k), n)
     rho = np.abs(g_slot - m) * s.step_relaxed * (1 + _REL)
     g_pivot = (cells[cell, 0], cells[cell, 1], cells[cell, 2], cells[cell, 3], rho)
-    bb = _branch_and_bound(s, lam, g_slot, np.zeros(n * k), np.full(n * k, s.p_max),
-                           g_pivot=g_pivot, **limits)
+    bb = _branch_and_bound(s, lam, g_slot, g_pivot=g_pivot, **limits)
     up = np.tile(plain, (k, 1))
     up[:, near] = np.minimum(bb["upper"].reshape(k, n), plain[near])
     values = np.array([_dual_value(s, lam, row, eps_bob) if np.all(np.isfinite(row)) else -np.inf

@@ -32,6 +32,7 @@ __all__ = [
     "distances_sq",
     "snr",
     "dispersion",
+    "rate_bracket",
     "secrecy_rates",
     "aesr",
     "FeasibilityReport",
@@ -85,6 +86,15 @@ def dispersion(gamma: np.ndarray) -> np.ndarray:
     return 1.0 - 1.0 / (1.0 + gamma) ** 2
 
 
+def rate_bracket(g_b, g_e, c_b: float, c_e: float) -> np.ndarray:
+    """The bracket of eq. (4) [bits/channel use] from the SNRs gamma_b, gamma_e and the
+    coefficients of :func:`dispersion_coefficients` (any array shapes that broadcast)."""
+    rate = np.log1p(g_b) / LN2 - np.log1p(g_e) / LN2
+    if c_b or c_e:
+        rate = rate - c_b * np.sqrt(dispersion(g_b)) - c_e * np.sqrt(dispersion(g_e))
+    return rate
+
+
 def secrecy_rates(scenario: Scenario, trajectory, power, *, clip: bool = True) -> np.ndarray:
     """Secrecy rate R_s[n] [bits per channel use] per slot, eq. (4).
 
@@ -92,11 +102,7 @@ def secrecy_rates(scenario: Scenario, trajectory, power, *, clip: bool = True) -
     (the objective (7a) without ``[.]^+``, which is what the solvers maximise).
     """
     q, p = _as_arrays(scenario, trajectory, power)
-    g_b, g_e = snr(scenario, q, p)
-    c_b, c_e = dispersion_coefficients(scenario)
-    rate = np.log1p(g_b) / LN2 - np.log1p(g_e) / LN2
-    if c_b or c_e:
-        rate = rate - c_b * np.sqrt(dispersion(g_b)) - c_e * np.sqrt(dispersion(g_e))
+    rate = rate_bracket(*snr(scenario, q, p), *dispersion_coefficients(scenario))
     return np.maximum(rate, 0.0) if clip else rate
 
 

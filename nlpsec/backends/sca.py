@@ -281,6 +281,16 @@ def _fail_status(cvxpy_status: str) -> str:
     return "max_iter" if cvxpy_status == "user_limit" else "solver_error"
 
 
+def _step_failure(scenario: Scenario, res: dict, label: str, q, p) -> tuple[str, str] | None:
+    """(status, message) ending Algorithm 1 when a subproblem did not solve or its point
+    (q [m], p = P / P_max) fails :func:`check_feasible`; None when the step is usable."""
+    if res["status"] not in _CVXPY_OK or q is None or p is None:
+        return _fail_status(res["status"]), f"{label}: {res['status']} {res['message']}".strip()
+    if not check_feasible(scenario, q, p * scenario.p_max).ok:
+        return "inaccurate", f"{label} returned an infeasible point"
+    return None
+
+
 def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, max_iter: int = 200,
                tau: float = 1e-6, clarabel: dict | None = None, verbose: bool = False,
                rebuild: bool = False) -> dict:
@@ -314,25 +324,22 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
             res = probs.trajectory_step(q, p, u, z)
             rec.update(trajectory_objective=res["objective"], trajectory_status=res["status"],
                        trajectory_time=time.perf_counter() - ts)
-            if res["status"] not in _CVXPY_OK or "q" not in res:
-                status, message = _fail_status(res["status"]), f"trajectory subproblem (15): {res['status']} {res['message']}".strip()
-                break
-            q_new = res["q"]
-            q_new[0], q_new[-1] = scenario.q_start, scenario.q_end
-            if not check_feasible(scenario, q_new, p * scenario.p_max).ok:
-                status, message = "inaccurate", "trajectory subproblem (15) returned an infeasible point"
+            q_new = res.get("q")
+            if q_new is not None:
+                q_new[0], q_new[-1] = scenario.q_start, scenario.q_end
+            failed = _step_failure(scenario, res, "trajectory subproblem (15)", q_new, p)
+            if failed:
+                status, message = failed
                 break
             u, z = probs.tight_slacks(q_new, p, res["u"], res["z"])  # Algorithm 1, step 4
         ts = time.perf_counter()
         res = probs.power_step(q_new, u, z)
         rec.update(power_objective=res["objective"], power_status=res["status"],
                    power_time=time.perf_counter() - ts)
-        if res["status"] not in _CVXPY_OK or "p" not in res:
-            status, message = _fail_status(res["status"]), f"power subproblem (18): {res['status']} {res['message']}".strip()
-            break
-        p_new = res["p"]
-        if not check_feasible(scenario, q_new, p_new * scenario.p_max).ok:
-            status, message = "inaccurate", "power subproblem (18) returned an infeasible point"
+        p_new = res.get("p")
+        failed = _step_failure(scenario, res, "power subproblem (18)", q_new, p_new)
+        if failed:
+            status, message = failed
             break
         u, z = probs.tight_slacks(q_new, p_new, res["u"], res["z"])
         new_value = exact_aesr(scenario, q_new, p_new * scenario.p_max)
