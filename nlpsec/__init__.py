@@ -72,6 +72,8 @@ def solve(
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are {list(SCHEMES)}")
     module = get_backend(backend)
+    if backend == "global" and scheme != "jtpo":
+        raise ValueError(f"backend 'global' certifies the joint problem only: scheme must be 'jtpo', got {scheme!r}")
     kwargs = dict(seed=seed, workers=workers, init=init, **options)
     if starts is not None:
         kwargs["starts"] = starts

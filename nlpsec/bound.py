@@ -138,6 +138,9 @@ class Bound:
     wall_time: float
     message: str = ""
     scenario: Scenario | None = field(default=None, repr=False)
+    #: (N, 3): each slot's best feasible point of its slot problem, x [m], y [m], P [W]
+    #: (NaN where none was found); a primal search can start from these.
+    slot_points: np.ndarray | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
         return {
@@ -309,10 +312,10 @@ def _feasible_point(s: _Slots, slot, x, y, pivot=None):
     return x, y, ok
 
 
-def _initial_boxes(s: _Slots, g_slot, g_pivot=None):
-    """_SPLITS_Q^2 * _SPLITS_P boxes per group covering S_n's bounding box (intersected
+def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
+    """``splits_q``^2 * _SPLITS_P boxes per group covering S_n's bounding box (intersected
     with the pivot set's) x [0, P_max]."""
-    splits_q, splits_p = _SPLITS_Q, _SPLITS_P
+    splits_p = _SPLITS_P
     x_lo = np.max([c[0] - r for c, r in s.discs], axis=0)[g_slot]
     x_hi = np.min([c[0] + r for c, r in s.discs], axis=0)[g_slot]
     y_lo = np.max([c[1] - r for c, r in s.discs], axis=0)[g_slot]
@@ -341,7 +344,7 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None):
 
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
-                      max_boxes: int, max_rounds: int, g_pivot=None):
+                      max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q):
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
     (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
     by0, by1, rho) arrays, group g also requires q within rho[g] of the box
@@ -352,7 +355,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
     valid). A group whose set is empty gets ``upper = -inf``.
     """
-    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot)
+    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot, splits_q)
     lower = np.full(g_slot.size, -np.inf)
     arg_p = np.zeros(g_slot.size)
     arg_x = np.full(g_slot.size, np.nan)
@@ -494,6 +497,15 @@ def upper_bound(
     t0 = time.perf_counter()
     lam_given = lam
     s = _Slots.of(scenario, feas_tol)
+    if _eve_closer_everywhere(s):
+        n = scenario.N
+        return Bound(
+            value=0.0, status="optimal", lam=0.0, slot_values=np.zeros(n), slot_lower=np.zeros(n),
+            params=dict(rtol=rtol, atol=atol, feas_tol=feas_tol, lam_given=lam_given, dual_value=0.0,
+                        zero_certificate=True),
+            boxes=0, wall_time=time.perf_counter() - t0, scenario=scenario,
+            message="Eve is at least as close as Bob at every reachable point: no design has a positive rate",
+        )
     limits = dict(atol=atol, max_boxes=max_boxes, max_rounds=max_rounds)
     coarse = max(rtol, COARSE_RTOL)
     evals: dict[tuple[float, float], tuple] = {}
@@ -516,6 +528,9 @@ def upper_bound(
             else:
                 a = mid
         lam = 0.5 * (a + b)
+        # the bisection only approaches 0; where no slot gains from any power the
+        # minimiser is λ = 0 itself (then the bound is 0 up to the tolerances)
+        certify(0.0, coarse)
     certify(lam, rtol)
     finite = [k for k in evals if math.isfinite(evals[k][0])] or list(evals)
     best_lam, best_tol = min(finite, key=lambda k: evals[k][0])
@@ -548,6 +563,7 @@ def upper_bound(
         value=float(value), status=status, lam=float(best_lam), slot_values=bb["upper"],
         slot_lower=bb["lower"], params=params, boxes=int(boxes), wall_time=time.perf_counter() - t0,
         message=message, scenario=scenario,
+        slot_points=np.column_stack([bb["arg_x"], bb["arg_y"], bb["arg_p"]]),
     )
 
 
@@ -585,9 +601,19 @@ def _pivot_values(s: _Slots, lam: float, m: int, cells: np.ndarray, eps_bob: flo
     bb = _branch_and_bound(s, lam, g_slot, g_pivot=g_pivot, **limits)
     up = np.tile(plain, (k, 1))
     up[:, near] = np.minimum(bb["upper"].reshape(k, n), plain[near])
-    values = np.array([_dual_value(s, lam, row, eps_bob) if np.all(np.isfinite(row)) else -np.inf
-                       for row in up])
+    values = np.array([_row_value(s, lam, row, eps_bob) for row in up])
     return values, bb["boxes"], bb["closed"]
+
+
+def _row_value(s: _Slots, lam: float, row: np.ndarray, eps_bob: float) -> float:
+    """The bound of step 2 from one cell's slot bounds: -inf when a slot's set is
+    certified empty (no trajectory passes the cell), +inf when any bound is NaN or +inf
+    (nothing is certified there, so the cell must count as unbounded, never be dropped)."""
+    if np.any(np.isnan(row)) or np.any(row == np.inf):
+        return math.inf
+    if np.any(row == -np.inf):
+        return -math.inf
+    return _dual_value(s, lam, row, eps_bob)
 
 
 def _pivot_search(s: _Slots, lam: float, m: int, eps_bob: float, budget: int,
@@ -634,6 +660,50 @@ def _pivot_search(s: _Slots, lam: float, m: int, eps_bob: float, budget: int,
     value = -leaves[0][0] if leaves else -np.inf
     return {"value": float(value), "boxes": boxes, "closed": closed, "evaluated": evaluated,
             "cells": len(leaves)}
+
+
+def _eve_closer_everywhere(s: _Slots) -> bool:
+    """True when every slot's (widened) reachable set lies where |q - w_e| <= |q - w_b|.
+
+    There b >= a, so log2(1 + aP) - log2(1 + bP) <= 0 for every P >= 0, and the
+    dispersion terms of (4) only subtract (Q^-1(eps) > 0 for eps < 1/2, which
+    :class:`~nlpsec.scenario.Scenario` enforces): every slot's rate is <= 0, so the AESR
+    of every feasible design is exactly 0. The half-plane is
+    {q : (q - m) . u >= 0}, m the midpoint of Bob and Eve, u the unit vector from Bob to
+    Eve; the minimum of (q - m) . u over the intersection of two discs is at one disc's
+    own minimiser (if it lies in the other disc) or at a crossing point of the circles.
+    A margin of 1e-9 of the geometry's scale absorbs rounding.
+    """
+    d = s.eve - s.bob
+    dist = float(np.hypot(*d))
+    if dist == 0.0:
+        return True       # a = b everywhere: the log terms cancel
+    u = d / dist
+    m = 0.5 * (s.bob + s.eve)
+    (c1, r1), (c2, r2) = s.discs
+    scale = 1.0 + dist + float(np.max(r1)) + float(np.max(r2)) + float(np.max(np.abs(np.r_[c1, c2, m])))
+    margin = 1e-9 * scale
+    cc = c2 - c1
+    D = float(np.hypot(*cc))
+    for n in range(s.N):
+        cands = []
+        for (ca, ra), (cb, rb) in (((c1, r1[n]), (c2, r2[n])), ((c2, r2[n]), (c1, r1[n]))):
+            p = ca - ra * u
+            if np.hypot(*(p - cb)) <= rb:
+                cands.append(p)
+        if D > 0 and abs(r1[n] - r2[n]) <= D <= r1[n] + r2[n]:
+            a = (r1[n] ** 2 - r2[n] ** 2 + D * D) / (2 * D)
+            h = math.sqrt(max(r1[n] ** 2 - a * a, 0.0))
+            base = c1 + a * cc / D
+            perp = np.array([-cc[1], cc[0]]) / D
+            cands += [base + h * perp, base - h * perp]
+        if not cands:
+            # one disc inside the other: its own minimiser is the candidate
+            small = (c1, r1[n]) if r1[n] <= r2[n] else (c2, r2[n])
+            cands.append(small[0] - small[1] * u)
+        if min(float((p - m) @ u) for p in cands) < margin:
+            return False
+    return True
 
 
 def _lambda_ceiling(s: _Slots) -> float:

@@ -127,14 +127,24 @@ class FeasibilityReport:
     ``speed`` (1a) over v_max*dt, ``start`` and ``end`` (1b) over v_max*dt,
     ``average_power`` (3a) over P_bar, ``power_min`` and ``power_max`` (3b) over P_max,
     ``finite``: 1 if any entry is NaN or infinite.
+
+    ``power_min`` has no tolerance: a design with any P[n] < 0 is not ``ok``. A negative
+    power has no physical meaning, and with L = inf it gives a positive "rate" where Eve
+    is closer than Bob (log2(1 - a|P|) - log2(1 - b|P|) > 0 for b > a), so it could beat
+    the certified bound of :mod:`nlpsec.bound`, which covers P in [0, P_max (1 + tol)].
     """
 
     violations: dict[str, float]
     tol: float
     ok: bool = field(init=False)
 
+    #: Constraints that must hold exactly (violation 0), whatever ``tol`` is.
+    EXACT = ("power_min",)
+
     def __post_init__(self) -> None:
-        object.__setattr__(self, "ok", all(v <= self.tol for v in self.violations.values()))
+        ok = all(v <= self.tol for v in self.violations.values())
+        ok = ok and all(self.violations.get(name, 0.0) == 0.0 for name in self.EXACT)
+        object.__setattr__(self, "ok", ok)
 
     @property
     def worst(self) -> tuple[str, float]:
@@ -154,7 +164,8 @@ def check_feasible(scenario: Scenario, trajectory, power, tol: float = 1e-6) -> 
 
     Independent of any solver: the point is taken as given. Each violation is
     relative to the constraint's scale (see :class:`FeasibilityReport`), so
-    ``tol=1e-6`` allows, e.g., 1e-5 m of excess travel per 10 m slot.
+    ``tol=1e-6`` allows, e.g., 1e-5 m of excess travel per 10 m slot; P >= 0 in (3b)
+    must hold exactly.
     """
     q, p = _as_arrays(scenario, trajectory, power)
     step = scenario.step

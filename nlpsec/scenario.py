@@ -34,6 +34,10 @@ from numbers import Real
 __all__ = ["Scenario", "InfeasibleScenarioError"]
 
 _N_TOL = 1e-9
+#: eps_bob and eps_eve lie in (0, EPS_MAX). Eq. (4) is the normal approximation for small
+#: error probabilities; with eps < 1/2, Q^-1(eps) > 0, so the dispersion terms only
+#: subtract, which :mod:`nlpsec.bound` relies on.
+EPS_MAX = 0.5
 
 
 class InfeasibleScenarioError(ValueError):
@@ -91,7 +95,8 @@ class Scenario:
     L : float
         Blocklength [channel uses], > 0; ``math.inf`` drops the dispersion terms.
     eps_bob, eps_eve : float
-        Decoding error probability at Bob and leakage at Eve, each in (0, 1).
+        Decoding error probability at Bob and leakage at Eve, each in (0, 0.5): the
+        normal approximation of eq. (4) is meant for small error probabilities.
     bob, eve : (float, float)
         Horizontal positions of Bob and Eve [m] (both on the ground).
     q_start, q_end : (float, float)
@@ -135,8 +140,11 @@ class Scenario:
         put("L", L)
         for name in ("eps_bob", "eps_eve"):
             value = _check_real(name, getattr(self, name))
-            if not 0.0 < value < 1.0:
-                raise ValueError(f"{name} must be in the open interval (0, 1), got {value!r}")
+            if not 0.0 < value < EPS_MAX:
+                raise ValueError(
+                    f"{name} must be in the open interval (0, {EPS_MAX:g}), got {value!r}: the normal "
+                    f"approximation of eq. (4) is meant for small error probabilities"
+                )
             put(name, value)
         for name in ("bob", "eve", "q_start", "q_end"):
             put(name, _check_point(name, getattr(self, name)))

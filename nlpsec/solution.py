@@ -89,6 +89,11 @@ class Solution:
         For a multi-start: every start, in order.
     history : list of dict
         For iterative methods: one entry per iteration.
+    upper_bound : float or None
+        A certified upper bound on the optimal AESR [bits/channel use] (backend
+        ``"global"``): no design that passes ``check_feasible`` does better.
+    certified_gap : float or None
+        (upper_bound - aesr) / upper_bound, or 0.0 when upper_bound <= the run's atol.
     wall_time : float
         Seconds for the whole solve.
     """
@@ -110,6 +115,8 @@ class Solution:
     n_local_optima: int | None = None
     best_hits: int | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    upper_bound: float | None = None
+    certified_gap: float | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -173,6 +180,8 @@ class Solution:
             "starts": [s.to_dict() for s in self.starts],
             "history": self.history,
             "info": self.info,
+            "upper_bound": self.upper_bound,
+            "certified_gap": self.certified_gap,
         }
 
     def summary(self) -> str:

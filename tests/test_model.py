@@ -81,6 +81,11 @@ def test_check_feasible_reports_each_constraint():
     neg = P.copy()
     neg[3] = -1e-3
     assert check_feasible(s, q, neg).violations["power_min"] == pytest.approx(1e-2)
+    # P >= 0 has no tolerance: a power at -1e-12 P_max is already infeasible
+    tiny = P.copy()
+    tiny[3] = -1e-12 * s.p_max
+    assert not check_feasible(s, q, tiny).ok
+    assert not check_feasible(s, q, tiny, tol=1e-3).ok
     nan = P.copy()
     nan[0] = np.nan
     assert not check_feasible(s, q, nan).ok

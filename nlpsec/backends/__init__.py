@@ -19,6 +19,7 @@ __all__ = ["BACKENDS", "get_backend"]
 BACKENDS: dict[str, str] = {
     "nlp": "nlpsec.backends.nlp",
     "sca": "nlpsec.backends.sca",
+    "global": "nlpsec.backends.globalopt",
 }
 
 

@@ -1,0 +1,259 @@
+"""Backend ``"global"``: a design of problem (7) (``P1``) with a certified upper bound.
+
+The method is branch and bound on our own relaxation, with the NLP as its primal search:
+
+1. **Bound**: :func:`nlpsec.upper_bound` (reachable sets, the dual of (3a), per-slot
+   branch and bound, the pivot search for short flights). Its value bounds the AESR of
+   every design that passes :func:`nlpsec.check_feasible`; it is exactly 0.0 where Eve
+   is at least as close as Bob at every reachable point.
+2. **Primal**: the NLP backend's multi-start and local search (:mod:`.nlp`), plus starts
+   built from what the bound knows: for each of the slots whose relaxed optimum is best,
+   a trajectory through that slot's best point (straight at constant speed from q_start
+   and on to q_end: feasible because the point lies in the slot's reachable set), with
+   the power budget spent on the slots of positive rate, each evaluated as it is and
+   refined by Ipopt from there. A zero-power design is always a candidate. Every
+   candidate is compared by the exact AESR on a point that passed the feasibility
+   check, and the best is kept, so the result is never below any point it saw or
+   ``init``.
+3. **Chain relaxation** (:class:`nlpsec.chain.ChainRelaxation`) while the gap is open and
+   time is left: dynamic programming over cells of the slots' reachable sets, at the
+   bound's multiplier λ, pruned by the incumbent and refined where the best chains go.
+   Its best chain seeds another Ipopt start.
+
+The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol), else
+``max_iter`` with the best design and bound found; ``certified_gap`` is
+(upper_bound - aesr) / upper_bound, or 0.0 when upper_bound <= atol.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+
+import numpy as np
+
+from ..model import aesr as exact_aesr
+from ..model import check_feasible, secrecy_rates
+from ..scenario import Scenario
+from ..solution import Solution
+from ._common import check_init, merge_options
+
+__all__ = ["solve", "via_point_design", "budget_power"]
+
+log = logging.getLogger(__name__)
+
+_DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
+             "bound_options": None}
+
+
+def via_point_design(scenario: Scenario, k: int, point) -> tuple[np.ndarray, np.ndarray] | None:
+    """A feasible design through ``point`` [m] at 0-based slot ``k``: straight lines at
+    constant speed q_start -> point (k moves) -> q_end (N-1-k moves), power from
+    :func:`budget_power`. ``point`` is first moved into slot k's reachable set by
+    alternating projections; None when that fails or the design fails the check."""
+    s = scenario
+    N = s.N
+    if not 0 <= k < N:
+        raise ValueError(f"k must be a slot index in [0, {N - 1}], got {k}")
+    qs, qe = np.asarray(s.q_start, float), np.asarray(s.q_end, float)
+    w = np.asarray(point, dtype=float)
+    if not np.all(np.isfinite(w)):
+        return None
+    for _ in range(50):
+        moved = False
+        for c, r in ((qs, k * s.step), (qe, (N - 1 - k) * s.step)):
+            d = float(np.hypot(*(w - c)))
+            if d > r:
+                w = c + (w - c) * (r / d) * (1 - 1e-12) if d > 0 else c.copy()
+                moved = True
+        if not moved:
+            break
+    t_out = np.linspace(0.0, 1.0, k + 1)[:, None]
+    t_back = np.linspace(0.0, 1.0, N - k)[1:, None]
+    q = np.vstack([qs + t_out * (w - qs), w + t_back * (qe - w)])
+    P = budget_power(s, q)
+    if not check_feasible(s, q, P).ok:
+        return None
+    return q, P
+
+
+def budget_power(scenario: Scenario, trajectory) -> np.ndarray:
+    """Powers [W] for a fixed trajectory: P_max on the slots of best rate at P_max (only
+    those with a positive rate), in that order, until the budget N * P_bar is spent
+    (the last one gets the remainder). Feasible for (3a), (3b) by construction."""
+    s = scenario
+    N = s.N
+    rate = secrecy_rates(s, trajectory, np.full(N, s.p_max), clip=False)
+    budget = N * s.p_avg
+    P = np.zeros(N)
+    for n in np.argsort(-rate):
+        if rate[n] <= 0 or budget <= 0:
+            break
+        P[n] = min(s.p_max, budget)
+        budget -= P[n]
+    return P
+
+
+def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
+    """The point nearest ``path`` on the segment to the feasible trajectory ``anchor``
+    that passes the mobility check: (1 - θ) path + θ anchor with the smallest θ found by
+    bisection (θ = 1 is feasible). Positions only; None if even θ = 1 fails."""
+    ok = lambda q: check_feasible(scenario, q, np.zeros(scenario.N)).ok  # noqa: E731
+    path = np.array(path, dtype=float)
+    path[0], path[-1] = scenario.q_start, scenario.q_end
+    if ok(path):
+        return path
+    if not ok(anchor):
+        return None
+    lo, hi = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if ok((1 - mid) * path + mid * anchor):
+            hi = mid
+        else:
+            lo = mid
+    return (1 - hi) * path + hi * anchor
+
+
+def solve(
+    scenario: Scenario,
+    scheme_trajectory: np.ndarray | None = None,
+    *,
+    starts: int = 32,
+    seed: int = 0,
+    workers: int | None = None,
+    init=None,
+    **options,
+) -> Solution:
+    """The best design found for (7) with a certified upper bound on the optimum.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    scheme_trajectory : None
+        Only the joint problem (scheme ``jtpo``) is supported.
+    starts, seed, workers :
+        The NLP backend's multi-start (its ``starts``, ``seed`` and ``workers``).
+    init : Solution or (trajectory [m], power [W]), optional
+        A feasible design; the result is never worse than it.
+    **options
+        ``tol`` (relative, default 1e-3) and ``atol`` (bits/channel use, default 1e-5):
+        the run stops with status ``optimal`` once upper_bound - aesr <=
+        max(tol * upper_bound, atol). ``time_limit`` [s] (default 60): the chain
+        relaxation and the seeded starts stop when it is spent (the first bound and the
+        multi-start always run); then the status is ``max_iter``. ``chain`` (default
+        True) turns the chain relaxation on; ``seeds`` (default 4): how many of the
+        relaxation's best slots seed a start; ``bound_options``: a dict passed to
+        :func:`nlpsec.upper_bound`.
+
+    Returns
+    -------
+    Solution
+        With ``upper_bound`` and ``certified_gap`` set, backend ``"global"``.
+    """
+    from .. import upper_bound                    # the package facade, imported late
+    from ..chain import ChainRelaxation
+    from . import nlp
+
+    if scheme_trajectory is not None:
+        raise ValueError("backend 'global' solves the joint problem only (scheme 'jtpo')")
+    opts = merge_options("global", options, _DEFAULTS, starts)
+    tol, atol, limit = opts["tol"], opts["atol"], opts["time_limit"]
+    for name, value in (("tol", tol), ("atol", atol)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value < 1):
+            raise ValueError(f"{name} must be a number in [0, 1), got {value!r}")
+    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (limit > 0 and math.isfinite(limit)):
+        raise ValueError(f"time_limit must be a finite number of seconds > 0, got {limit!r}")
+    if isinstance(opts["seeds"], bool) or not isinstance(opts["seeds"], int) or opts["seeds"] < 0:
+        raise ValueError(f"seeds must be an integer >= 0, got {opts['seeds']!r}")
+    bound_options = dict(opts["bound_options"] or {})
+    user = check_init(scenario, init)
+    t0 = time.perf_counter()
+    deadline = t0 + limit
+
+    bound = upper_bound(scenario, **bound_options)
+    ub = bound.value
+    log.info("global: first bound %.6f (%s) in %.2f s", ub, bound.status, bound.wall_time)
+
+    cands: list[tuple[float, np.ndarray, np.ndarray, str]] = []
+
+    def consider(q, P, how: str) -> None:
+        if q is None or P is None:
+            return
+        q, P = np.asarray(q, float), np.maximum(np.asarray(P, float), 0.0)
+        if check_feasible(scenario, q, P).ok:
+            cands.append((exact_aesr(scenario, q, P), q, P, how))
+
+    def best_value() -> float:
+        return max((c[0] for c in cands), default=-math.inf)
+
+    def closed() -> bool:
+        return ub - best_value() <= max(tol * ub, atol)
+
+    from ..trajectories import line_segment
+    consider(line_segment(scenario), np.zeros(scenario.N), "zero power")
+    if user is not None:
+        consider(*user, "init")
+    nlp_sol = None
+    if not closed():
+        nlp_sol = nlp.solve(scenario, None, starts=starts, seed=seed, workers=workers, init=init)
+        consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
+        log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
+
+    def refine_from(q, P, how: str) -> None:
+        consider(q, P, how)
+        if time.perf_counter() < deadline:
+            r = nlp.solve(scenario, None, starts=1, seed=seed, workers=1, init=(q, P))
+            consider(r.trajectory, r.power, how + " + ipopt")
+
+    # starts from the relaxation: the best slots' relaxed optima as via points
+    pts = bound.slot_points
+    if not closed() and pts is not None and opts["seeds"]:
+        order = np.argsort(-np.nan_to_num(bound.slot_lower, nan=-np.inf))
+        for k in order[: opts["seeds"]]:
+            if not np.isfinite(bound.slot_lower[k]) or bound.slot_lower[k] <= 0:
+                continue
+            if time.perf_counter() > deadline:
+                break
+            d = via_point_design(scenario, int(k), pts[k, :2])
+            if d is not None:
+                refine_from(*d, f"via slot {k}")
+
+    chain_state = None
+    if opts["chain"] and not closed() and time.perf_counter() < deadline and math.isfinite(ub):
+        chain = ChainRelaxation(scenario, bound.lam, feas_tol=bound.params.get("feas_tol", 1e-6))
+        while not closed() and time.perf_counter() < deadline:
+            inc = max(best_value(), 0.0)
+            target = max(inc + max(tol * ub, atol) * 0.999, inc)
+            chain_state = chain.refine(inc, target=target, time_limit=max(0.0, deadline - time.perf_counter()))
+            ub = min(ub, chain_state.value)
+            log.info("global: chain bound %.6f, incumbent %.6f, cells %d", ub, inc, chain_state.cells)
+            if chain_state.path is not None and not closed() and time.perf_counter() < deadline:
+                anchor = max(cands, key=lambda c: c[0])[1]
+                q = _feasible_blend(scenario, chain_state.path, anchor)
+                if q is not None:
+                    refine_from(q, budget_power(scenario, q), "chain path")
+            if chain_state.cells == 0 or best_value() <= inc:
+                break   # no progress on the primal side: the chain alone decides the rest
+
+    value, q, P, how = max(cands, key=lambda c: c[0])
+    gap = 0.0 if ub <= atol else (ub - value) / ub
+    ok = ub - value <= max(tol * ub, atol)
+    status = "optimal" if ok else "max_iter"
+    message = (f"best design from {how}; bound {ub:.6g} ({bound.status}"
+               + (f", chain {chain_state.rounds} rounds" if chain_state else "") + ")")
+    base = nlp_sol if nlp_sol is not None else None
+    sol = Solution.from_design(
+        scenario, q, P, status=status, message=message, backend="global", scheme="jtpo",
+        wall_time=time.perf_counter() - t0,
+        starts=list(base.starts) if base is not None else [],
+        n_local_optima=base.n_local_optima if base is not None else None,
+        best_hits=base.best_hits if base is not None else None,
+        info={"bound_status": bound.status, "first_bound": bound.value, "lam": bound.lam,
+              "chain_rounds": chain_state.rounds if chain_state else 0,
+              "chain_cells": chain_state.cells if chain_state else 0,
+              "candidates": len(cands), "best_from": how},
+    )
+    return dataclasses.replace(sol, upper_bound=float(ub), certified_gap=float(max(gap, 0.0)))

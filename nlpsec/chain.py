@@ -1,0 +1,316 @@
+"""The chain relaxation: a certified bound that couples consecutive slots.
+
+Why: :func:`nlpsec.bound.upper_bound` relaxes the trajectory to independent points
+q_n ∈ S_n (each slot's reachable set). Where the UAV must turn before it reaches Bob,
+every slot then sits at the tip of its own set, and the real path, which must bend
+toward the turn, loses a little in *every* slot (measured at T = 42 s, L = 400: the
+bound's slot values exceed those of the best design's slots by 0.002-0.006 bits on the
+out and back legs and by 0.037 bits at the turn; pairwise or star coupling around one
+slot recovers little because the loss is spread along the whole path).
+
+What: at a fixed multiplier λ of (3a) (step 2 of :mod:`nlpsec.bound`), the Lagrangian
+bound is
+
+    AESR* <= (1 - eps_b) [ λ P_bar + (1/N) max_{q feasible for (1)} Σ_n g(q_n) ],
+    g(q) = max(0, max_{0 <= P <= P_max} R(q, P) - λP),
+
+and g depends on the position only. Partition each S_n into cells (boxes clipped to
+S_n). With v_n(C) >= max of g over C ∩ S_n (the branch and bound of step 3 restricted
+to the cell, :func:`nlpsec.bound._branch_and_bound` with a zero-radius pivot box), and
+cells C, C' of slots n, n+1 *compatible* when their boxes are at most v_max dt apart
+(every feasible move joins compatible cells), dynamic programming over the cells gives
+
+    max_{q feasible} Σ_n g(q_n) <= max over chains C_1 ... C_N of compatible cells of Σ v_n(C_n),
+
+because a feasible trajectory passes through one chain of cells (its points lie in
+them) whose values bound its own. Forward values F_n and backward values B_n give, for
+each cell, the best chain through it, F_n + B_n - v_n.
+
+Adaptive refinement: a cell whose best chain is at most a threshold t (from a feasible
+design, the incumbent) is pruned for good, and the bound becomes max(t, best chain over
+the cells left): a trajectory through a pruned cell was bounded by t when the cell was
+pruned (all its cells were still present then), any other one by the final chains.
+Cells whose best chain is in the top quarter of the remaining slack are split in four
+(a child's value is at most its parent's), so cells become small (against v_max dt)
+only where the path can still go, and stay large elsewhere. Each round's value is a
+valid bound; the smallest is kept.
+
+Rounding: the cell values come rounded outward from the box bounds; the chain sums add
+at most N values, and the final value gets a relative margin far above their rounding.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bound import _REL, _Slots, _branch_and_bound
+from .scenario import Scenario
+
+__all__ = ["ChainRelaxation", "ChainState"]
+
+log = logging.getLogger(__name__)
+
+#: Initial cells per slot: a grid of this many per side over S_n's bounding box.
+INITIAL_SPLITS = 8
+#: Cells whose best chain is above threshold + this fraction of the slack are split.
+SPLIT_FRACTION = 0.75
+
+
+@dataclass(frozen=True)
+class ChainState:
+    """What one refinement round of :class:`ChainRelaxation` established.
+
+    ``value`` [bits/channel use] bounds the AESR of every design that passes
+    ``check_feasible`` (tolerance ``feas_tol``); ``cells`` are the cells left after
+    pruning; ``path`` the centres [m] of the best chain's cells (N, 2), or None.
+    """
+
+    value: float
+    rounds: int
+    cells: int
+    pruned: int
+    boxes: int
+    path: np.ndarray | None
+    wall_time: float
+
+
+class ChainRelaxation:
+    """Dynamic programming over cells of the slots' reachable sets (module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    lam : float
+        The multiplier λ of (3a) [1/W], >= 0; any value gives a valid bound.
+    feas_tol : float
+        The relative tolerance of the designs covered (as in :func:`nlpsec.upper_bound`).
+    cell_rtol, cell_atol : float
+        Tolerances of each cell's branch and bound [relative, bits/channel use].
+    min_size : float
+        Cells are not split below this edge [m].
+    """
+
+    def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = 1e-6,
+                 cell_rtol: float = 1e-4, cell_atol: float = 1e-7, min_size: float = 0.02,
+                 max_boxes: int = 4_000_000) -> None:
+        if not (math.isfinite(lam) and lam >= 0):
+            raise ValueError(f"lam must be a finite number >= 0 [1/W], got {lam!r}")
+        self.scenario = scenario
+        self.lam = float(lam)
+        self.s = _Slots.of(scenario, feas_tol)
+        self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
+        self.min_size = float(min_size)
+        self.max_boxes = int(max_boxes)
+        self.boxes = 0
+        self.rounds = 0
+        self.pruned = 0
+        self.pruned_max = -math.inf     # largest best-chain value of a pruned cell (sum units)
+        self.best_value = math.inf      # smallest bound so far [bits/channel use]
+        self.best_path: np.ndarray | None = None
+        N = self.s.N
+        # per slot: cells as (x0, x1, y0, y1) rows and their values v
+        x_lo = np.max([c[0] - r for c, r in self.s.discs], axis=0)
+        x_hi = np.min([c[0] + r for c, r in self.s.discs], axis=0)
+        y_lo = np.max([c[1] - r for c, r in self.s.discs], axis=0)
+        y_hi = np.min([c[1] + r for c, r in self.s.discs], axis=0)
+        cells, slots = [], []
+        t = np.linspace(0.0, 1.0, INITIAL_SPLITS + 1)
+        for n in range(N):
+            k = 1 if n in (0, N - 1) else INITIAL_SPLITS
+            tx = x_lo[n] + t[:: INITIAL_SPLITS // k] * (x_hi[n] - x_lo[n])
+            ty = y_lo[n] + t[:: INITIAL_SPLITS // k] * (y_hi[n] - y_lo[n])
+            for i in range(k):
+                for j in range(k):
+                    cells.append((tx[i], tx[i + 1], ty[j], ty[j + 1]))
+                    slots.append(n)
+        self.cells = np.asarray(cells, dtype=float)
+        self.slot = np.asarray(slots, dtype=int)
+        self.value = self._values(self.slot, self.cells)
+        self._drop(~np.isfinite(self.value) & (self.value < 0))   # certified empty
+
+    # ---- pieces --------------------------------------------------------------
+    def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:
+        """v_n(C) >= max of g over C ∩ S_n for each (slot, cell); -inf if C ∩ S_n is empty;
+        +inf if a non-finite number appeared (never pruned, never trusted)."""
+        out = np.empty(slot.size)
+        for a in range(0, slot.size, chunk):
+            sl, c = slot[a:a + chunk], cells[a:a + chunk]
+            piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
+            bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.cell_rtol, atol=self.cell_atol,
+                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1)
+            self.boxes += bb["boxes"]
+            v = bb["upper"]
+            out[a:a + chunk] = np.where(np.isnan(v), np.inf, v)
+        return out
+
+    def _drop(self, mask: np.ndarray) -> None:
+        keep = ~mask
+        self.cells, self.slot, self.value = self.cells[keep], self.slot[keep], self.value[keep]
+
+    def _chains(self):
+        """Forward and backward chain values per cell, and the best chain's cells."""
+        N = self.s.N
+        order = np.argsort(self.slot, kind="stable")
+        self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
+        starts = np.searchsorted(self.slot, np.arange(N + 1))
+        reach2 = (self.s.step_relaxed * (1 + _REL)) ** 2
+        pairs = []
+        for n in range(N - 1):
+            a0, a1, b0, b1 = starts[n], starts[n + 1], starts[n + 1], starts[n + 2]
+            pairs.append(_compatible(self.cells[a0:a1], self.cells[b0:b1], reach2))
+        F = np.full(self.slot.size, -np.inf)
+        Bk = np.full(self.slot.size, -np.inf)
+        F[starts[0]:starts[1]] = self.value[starts[0]:starts[1]]
+        arg = np.full(self.slot.size, -1)
+        for n in range(N - 1):
+            i, j = pairs[n]
+            a0, b0, b1 = starts[n], starts[n + 1], starts[n + 2]
+            prev = np.full(b1 - b0, -np.inf)
+            src = np.full(b1 - b0, -1)
+            if i.size:
+                vals = F[a0 + i]
+                o = np.lexsort((vals, j))          # by j, then value: the last of each j is its max
+                last = np.r_[j[o][1:] != j[o][:-1], True]
+                prev[j[o][last]] = vals[o][last]
+                src[j[o][last]] = a0 + i[o][last]
+            F[b0:b1] = self.value[b0:b1] + prev
+            arg[b0:b1] = src
+        Bk[starts[N - 1]:starts[N]] = self.value[starts[N - 1]:starts[N]]
+        for n in range(N - 2, -1, -1):
+            i, j = pairs[n]
+            a0, a1, b0 = starts[n], starts[n + 1], starts[n + 1]
+            nxt = np.full(a1 - a0, -np.inf)
+            if i.size:
+                np.maximum.at(nxt, i, Bk[b0 + j])
+            Bk[a0:a1] = self.value[a0:a1] + nxt
+        last_slot = slice(starts[N - 1], starts[N])
+        total = float(np.max(F[last_slot], initial=-np.inf))
+        path = None
+        if math.isfinite(total):
+            k = starts[N - 1] + int(np.argmax(F[last_slot]))
+            idx = [k]
+            for _ in range(N - 1):
+                k = arg[k]
+                idx.append(k)
+            idx = idx[::-1]
+            c = self.cells[idx]
+            path = np.column_stack([0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])])
+        through = F + Bk - self.value
+        through = np.where(np.isfinite(self.value), through, np.where(self.value > 0, np.inf, -np.inf))
+        return total, through, path
+
+    def _to_aesr(self, total_sum: float) -> float:
+        """(1 - eps_b) [λ P_bar + total / N], rounded outward (sum units -> AESR)."""
+        s = self.s
+        mean = max(total_sum, 0.0) / s.N
+        v = (1.0 - self.scenario.eps_bob) * (self.lam * s.p_avg + mean)
+        return v * (1.0 + 1e3 * _REL) + 1e3 * _REL
+
+    def _from_aesr(self, aesr_value: float) -> float:
+        """The chain-sum threshold below which a cell cannot beat ``aesr_value``."""
+        s = self.s
+        return (aesr_value / (1.0 - self.scenario.eps_bob) - self.lam * s.p_avg) * s.N * (1 - 1e3 * _REL) \
+            - 1e3 * _REL * s.N
+
+    # ---- the loop ----------------------------------------------------------------
+    def refine(self, incumbent: float, *, target: float, time_limit: float,
+               max_cells: int = 60_000) -> ChainState:
+        """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
+        spent; ``incumbent`` is the AESR of a feasible design (the pruning threshold).
+        Returns the state after the last round (its ``value`` is the best bound so far)."""
+        t0 = time.perf_counter()
+        thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
+        while True:
+            total, through, path = self._chains()
+            self.rounds += 1
+            bound_sum = max(total, self.pruned_max)
+            value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
+                0.0 if bound_sum == -math.inf else math.inf)
+            if value < self.best_value:
+                self.best_value, self.best_path = value, path
+            # prune cells that no chain above the threshold passes
+            dead = through <= thr
+            if np.any(dead):
+                self.pruned_max = max(self.pruned_max, float(np.max(through[dead])))
+                self.pruned += int(np.count_nonzero(dead))
+                self._drop(dead)
+                through = through[~dead]
+            log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d",
+                     self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes)
+            elapsed = time.perf_counter() - t0
+            if self.best_value <= target or elapsed > time_limit or self.cells.shape[0] == 0:
+                break
+            # split the cells whose best chain is in the upper part of the slack
+            size = np.maximum(self.cells[:, 1] - self.cells[:, 0], self.cells[:, 3] - self.cells[:, 2])
+            lo = thr if math.isfinite(thr) else float(np.min(through))
+            cut = lo + SPLIT_FRACTION * (total - lo) if math.isfinite(total) else lo
+            split = (through >= cut) & (size > self.min_size)
+            if np.count_nonzero(split) == 0:
+                split = (through > thr) & (size > self.min_size)
+                if np.count_nonzero(split) == 0:
+                    break
+            if self.cells.shape[0] + 3 * np.count_nonzero(split) > max_cells:
+                # keep to the budget: the cells with the best chains first
+                idx = np.flatnonzero(split)
+                k = (max_cells - self.cells.shape[0]) // 3
+                if k < 1:
+                    break   # the cell budget is spent: the bound so far stands
+                keep = idx[np.argsort(-through[idx])[:k]]
+                split = np.zeros_like(split)
+                split[keep] = True
+            self._split(split)
+        return ChainState(value=self.best_value, rounds=self.rounds, cells=int(self.cells.shape[0]),
+                          pruned=self.pruned, boxes=self.boxes, path=self.best_path,
+                          wall_time=time.perf_counter() - t0)
+
+    def _split(self, mask: np.ndarray) -> None:
+        c, sl, parent = self.cells[mask], self.slot[mask], self.value[mask]
+        xm, ym = 0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])
+        kids = np.concatenate([
+            np.column_stack([c[:, 0], xm, c[:, 2], ym]), np.column_stack([xm, c[:, 1], c[:, 2], ym]),
+            np.column_stack([c[:, 0], xm, ym, c[:, 3]]), np.column_stack([xm, c[:, 1], ym, c[:, 3]]),
+        ])
+        kslot = np.tile(sl, 4)
+        kval = np.minimum(self._values(kslot, kids), np.tile(parent, 4))   # a child is inside its parent
+        self._drop(mask)
+        self.cells = np.concatenate([self.cells, kids])
+        self.slot = np.concatenate([self.slot, kslot])
+        self.value = np.concatenate([self.value, kval])
+        self._drop(np.isneginf(self.value))   # certified empty
+
+
+def _compatible(A: np.ndarray, B: np.ndarray, reach2: float, chunk: int = 4_000_000):
+    """Index pairs (i, j) of boxes A[i], B[j] (rows x0, x1, y0, y1) whose distance is at
+    most sqrt(reach2) (distance between boxes, rounded to keep every feasible move)."""
+    if A.shape[0] == 0 or B.shape[0] == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    order = np.argsort(B[:, 0], kind="stable")
+    Bs = B[order]
+    reach = math.sqrt(reach2)
+    wmax = float(np.max(Bs[:, 1] - Bs[:, 0]))
+    # candidates by x: B.x0 in [A.x0 - reach - wmax, A.x1 + reach]
+    lo = np.searchsorted(Bs[:, 0], A[:, 0] - reach - wmax, side="left")
+    hi = np.searchsorted(Bs[:, 0], A[:, 1] + reach, side="right")
+    counts = hi - lo
+    ii, jj = [], []
+    a = 0
+    while a < A.shape[0]:
+        # a block of A rows whose candidate pairs fit the chunk
+        c = np.cumsum(counts[a:])
+        b = a + max(1, int(np.searchsorted(c, chunk, side="right")))
+        i = np.repeat(np.arange(a, b), counts[a:b])
+        if i.size:
+            offs = np.arange(i.size) - np.repeat(np.cumsum(counts[a:b]) - counts[a:b], counts[a:b])
+            j = lo[i] + offs
+            dx = np.maximum(np.maximum(Bs[j, 0] - A[i, 1], A[i, 0] - Bs[j, 1]), 0.0)
+            dy = np.maximum(np.maximum(Bs[j, 2] - A[i, 3], A[i, 2] - Bs[j, 3]), 0.0)
+            ok = (dx * dx + dy * dy) * (1 - _REL) <= reach2
+            ii.append(i[ok])
+            jj.append(order[j[ok]])
+        a = b
+    return np.concatenate(ii), np.concatenate(jj)
