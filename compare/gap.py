@@ -50,9 +50,11 @@ CSV_COLUMNS = [
     "wall_time", "n_local_optima", "best_hits", "starts", "active_first", "active_last",
 ]
 
-# Monte Carlo geometry study: Bob and Eve uniform in this square [m]; the UAV flies
-# between the paper's q_start and q_end.
+# Monte Carlo geometry study (random_geometries): Bob, Eve, q_start, q_end uniform in
+# this rectangle [m]; T from the shortest flight to GEOMETRY_EXTRA_T s longer.
 GEOMETRY_BOX = (-400.0, 600.0, -400.0, 400.0)
+GEOMETRY_EXTRA_T = 60.0
+GEOMETRY_MAX_N = 120
 
 
 def _positive_float(text: str) -> float:
@@ -93,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                    help="run the cases on this Dask cluster (needs: pip install .[dask])")
     p.add_argument("--geometries", type=int, default=0, metavar="K",
-                   help="add a Monte Carlo study of K random Bob/Eve placements (jtpo, T 60, L 400)")
+                   help="add a study of K random whole scenarios (Bob, Eve, q_start, q_end, T, L; jtpo)")
     p.add_argument("--no-bound", action="store_true",
                    help="skip the certified upper bound (nlpsec.upper_bound) per case")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -110,9 +112,11 @@ def run_case(task: dict) -> dict:
     rows = []
     for scheme in task["schemes"]:
         for backend in task["backends"]:
+            if backend == "global" and scheme != "jtpo":
+                continue   # the certificate is for the joint problem (7) only
             t0 = time.perf_counter()
             try:
-                kw = {"starts": task["starts"], "workers": 1} if backend == "nlp" else {}
+                kw = {"starts": task["starts"], "workers": 1} if backend in ("nlp", "global") else {}
                 sol = solve(scenario, backend=backend, scheme=scheme, seed=task["seed"], **kw)
                 row = _row(scenario, sol)
             except Exception as exc:  # a crash in one solve is that row's status
@@ -153,7 +157,17 @@ def _row(scenario: Scenario, sol) -> dict:
         "power": None if sol.power is None else sol.power.tolist(),
         "active_first": int(act[0]) if act.size else None,
         "active_last": int(act[-1]) if act.size else None,
+        "design_bound": getattr(sol, "upper_bound", None),
     }
+
+
+def case_bound(case: dict) -> float | None:
+    """The case's tightest certified upper bound: nlpsec.upper_bound's, or the global
+    backend's when it is lower (both are valid, so the smaller is)."""
+    values = [(case.get("bound") or {}).get("value")]
+    values += [r.get("design_bound") for r in case["rows"] if r.get("backend") == "global"]
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    return min(values) if values else None
 
 
 def gap_pct(nlp: float | None, sca: float | None) -> float | None:
@@ -172,7 +186,7 @@ def certified_gap(bound: float | None, value: float | None) -> float | None:
 
 def add_gaps(case: dict) -> None:
     by = {(r["scheme"], r["backend"]): r for r in case["rows"]}
-    bound = (case.get("bound") or {}).get("value")
+    bound = case_bound(case)
     for r in case["rows"]:
         r["gap_pct"] = gap_pct(by.get((r["scheme"], "nlp"), {}).get("aesr"),
                                by.get((r["scheme"], "sca"), {}).get("aesr"))
@@ -257,7 +271,7 @@ def summary_rows(cases: list[dict], schemes, backends) -> tuple[list[str], list[
                 g = by.get((scheme, "nlp"), {}).get("gap_pct")
                 line.append("-" if g is None else f"{g:.3f}")
             if with_bound:
-                bound = (case.get("bound") or {}).get("value")
+                bound = case_bound(case)
                 line.append("-" if bound is None else f"{bound:.5f}")
                 cg = [None if r is None else certified_gap(bound, r["aesr"]) for r in rs]
                 line += ["-" if g is None else f"{g:.3f}" for g in cg]
@@ -289,26 +303,47 @@ def aligned_table(head, rows) -> str:
     return "\n".join([fmt(head), fmt(["-" * w for w in widths])] + [fmt(r) for r in rows])
 
 
+#: A geometry whose certified bound is at most this [bits/channel use] has optimum 0
+#: (to the global backend's default atol): reported as such, never as a 100 % gap.
+ZERO_OPTIMUM = 1e-5
+
+
 def geometry_stats(geo_cases: list[dict]) -> dict | None:
+    """Statistics over the random geometries: the NLP-SCA gap and, per backend, the
+    certified gap (bound - AESR) / bound over the geometries whose optimum is positive."""
+    if not geo_cases:
+        return None
+    zero = [c for c in geo_cases if (case_bound(c) is not None and case_bound(c) <= ZERO_OPTIMUM)]
+    positive = [c for c in geo_cases if c not in zero]
     gaps = []
-    for c in geo_cases:
+    for c in positive:
         by = {r["backend"]: r for r in c["rows"]}
         if "nlp" in by and "sca" in by:
             g = gap_pct(by["nlp"]["aesr"], by["sca"]["aesr"])
             if g is not None:
                 gaps.append(g)
-    if not gaps:
-        return None
-    a = np.asarray(gaps)
-    stats = {"count": int(a.size), "mean_pct": float(a.mean()), "median_pct": float(np.median(a)),
-             "p95_pct": float(np.percentile(a, 95)), "worst_pct": float(a.max()),
-             "within_0.1pct": float(np.mean(a <= 0.1)), "box_m": list(GEOMETRY_BOX)}
-    for backend in ("nlp", "sca"):
-        cg = [certified_gap((c.get("bound") or {}).get("value"), r["aesr"])
-              for c in geo_cases for r in c["rows"] if r["backend"] == backend]
+    stats = {"count": len(geo_cases), "zero_optimum": len(zero), "positive": len(positive),
+             "box_m": list(GEOMETRY_BOX)}
+    if gaps:
+        a = np.asarray(gaps)
+        stats.update({"mean_pct": float(a.mean()), "median_pct": float(np.median(a)),
+                      "p95_pct": float(np.percentile(a, 95)), "worst_pct": float(a.max()),
+                      "within_0.1pct": float(np.mean(a <= 0.1))})
+    backends = sorted({r["backend"] for c in geo_cases for r in c["rows"]})
+    for backend in backends:
+        cg = [certified_gap(case_bound(c), r["aesr"]) for c in positive for r in c["rows"] if r["backend"] == backend]
         cg = np.asarray([g for g in cg if g is not None])
         if cg.size:
-            stats[f"certified_gap_{backend}"] = {"median_pct": float(np.median(cg)), "worst_pct": float(cg.max())}
+            stats[f"certified_gap_{backend}"] = {
+                "median_pct": float(np.median(cg)), "p95_pct": float(np.percentile(cg, 95)),
+                "worst_pct": float(cg.max()), "within_0.1pct": float(np.mean(cg <= 0.1)),
+                "within_1pct": float(np.mean(cg <= 1.0)), "values_pct": [float(v) for v in cg]}
+        times = [r["wall_time"] for c in geo_cases for r in c["rows"] if r["backend"] == backend]
+        if times:
+            stats[f"time_{backend}"] = {"median_s": float(np.median(times)), "max_s": float(np.max(times))}
+        if backend == "global":
+            st = [r["status"] for c in geo_cases for r in c["rows"] if r["backend"] == "global"]
+            stats["global_optimal"] = float(np.mean([s == "optimal" for s in st])) if st else None
     return stats
 
 
@@ -348,15 +383,27 @@ def write_results(out: Path, args, cases: list[dict], geo_cases: list[dict], met
           markdown_table(head, rows)]
     stats = geometry_stats(geo_cases)
     if stats:
-        md += ["", f"## Random geometries ({stats['count']} placements of Bob and Eve in "
-               f"x in [{GEOMETRY_BOX[0]:g}, {GEOMETRY_BOX[1]:g}] m, y in [{GEOMETRY_BOX[2]:g}, {GEOMETRY_BOX[3]:g}] m; jtpo, T = 60 s, L = 400)", "",
-               "| mean gap [%] | median [%] | 95th pct [%] | worst [%] | SCA within 0.1 % |", "|---|---|---|---|---|",
-               f"| {stats['mean_pct']:.3f} | {stats['median_pct']:.3f} | {stats['p95_pct']:.3f} | "
-               f"{stats['worst_pct']:.3f} | {100 * stats['within_0.1pct']:.0f} % |"]
-        for backend in ("nlp", "sca"):
-            cg = stats.get(f"certified_gap_{backend}")
-            if cg:
-                md += ["", f"Certified gap of {backend}: median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %."]
+        md += ["", f"## Random geometries ({stats['count']} scenarios: Bob, Eve, q_start, q_end uniform in "
+               f"x in [{GEOMETRY_BOX[0]:g}, {GEOMETRY_BOX[1]:g}] m, y in [{GEOMETRY_BOX[2]:g}, {GEOMETRY_BOX[3]:g}] m, "
+               f"T from the shortest flight to {GEOMETRY_EXTRA_T:g} s longer (N <= {GEOMETRY_MAX_N}), "
+               f"L in {{100, 400, 1000}}; jtpo)", "",
+               f"{stats['zero_optimum']} of {stats['count']} have optimum 0 (certified bound <= {ZERO_OPTIMUM:g}); "
+               f"the statistics below are over the {stats['positive']} others.", ""]
+        if "median_pct" in stats:
+            md += ["| NLP-SCA gap: mean [%] | median [%] | 95th pct [%] | worst [%] | SCA within 0.1 % of NLP |",
+                   "|---|---|---|---|---|",
+                   f"| {stats['mean_pct']:.3f} | {stats['median_pct']:.3f} | {stats['p95_pct']:.3f} | "
+                   f"{stats['worst_pct']:.3f} | {100 * stats['within_0.1pct']:.0f} % |", ""]
+        md += ["| backend | certified gap median [%] | 95th pct [%] | worst [%] | within 0.1 % | within 1 % | time median [s] | time max [s] |",
+               "|---|---|---|---|---|---|---|---|"]
+        for backend in sorted(k[len("certified_gap_"):] for k in stats if k.startswith("certified_gap_")):
+            cg, tm = stats[f"certified_gap_{backend}"], stats.get(f"time_{backend}", {})
+            md.append(f"| {backend} | {cg['median_pct']:.3f} | {cg['p95_pct']:.3f} | {cg['worst_pct']:.3f} | "
+                      f"{100 * cg['within_0.1pct']:.0f} % | {100 * cg['within_1pct']:.0f} % | "
+                      f"{tm.get('median_s', float('nan')):.2f} | {tm.get('max_s', float('nan')):.2f} |")
+        if stats.get("global_optimal") is not None:
+            md += ["", f"Global backend certified (status optimal, tol 1e-3 / atol 1e-5) on "
+                   f"{100 * stats['global_optimal']:.0f} % of the geometries."]
     atomic_write(out / "gap.md", "\n".join(md) + "\n")
     doc = {"provenance": meta, "cases": _sorted_cases(cases), "geometries": geo_cases, "geometry_stats": stats}
     atomic_write(out / "gap.json", json.dumps(doc, indent=1, default=_json_default) + "\n")
@@ -383,17 +430,24 @@ def make_executor(args):
 
 
 def random_geometries(k: int, seed: int) -> list[Scenario]:
-    """``k`` seeded random placements of Bob and Eve (redrawn when they coincide
-    within 1 m); the UAV route and the rest are the paper's, T = 60 s, L = 400."""
+    """``k`` seeded random whole scenarios: Bob, Eve, q_start and q_end uniform in
+    :data:`GEOMETRY_BOX`, T uniform (whole seconds, dt = 1 s) from the shortest feasible
+    flight to :data:`GEOMETRY_EXTRA_T` s longer, L uniform in {100, 400, 1000}; the
+    paper's other parameters. A draw with Bob and Eve within 1 m, or more than
+    :data:`GEOMETRY_MAX_N` slots, is redrawn."""
     rng = np.random.default_rng([seed, 7919])
     x0, x1, y0, y1 = GEOMETRY_BOX
     out = []
+    pt = lambda: (round(float(rng.uniform(x0, x1)), 1), round(float(rng.uniform(y0, y1)), 1))  # noqa: E731
+    base = Scenario.paper()
     while len(out) < k:
-        bob = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
-        eve = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)))
-        if math.dist(bob, eve) < 1.0:
+        bob, eve, qs, qe = pt(), pt(), pt(), pt()
+        L = float(rng.choice([100.0, 400.0, 1000.0]))
+        t_min = math.ceil(math.dist(qs, qe) / base.v_max) + 1.0   # N - 1 moves of v_max * 1 s
+        T = float(t_min + rng.integers(0, int(GEOMETRY_EXTRA_T) + 1))
+        if math.dist(bob, eve) < 1.0 or T > GEOMETRY_MAX_N:
             continue
-        out.append(Scenario.paper(T=60.0, L=400.0, bob=bob, eve=eve))
+        out.append(Scenario.paper(T=T, L=L, bob=bob, eve=eve, q_start=qs, q_end=qe))
     return out
 
 
@@ -470,15 +524,25 @@ def main(argv=None) -> int:
     print(aligned_table(head, rows))
     stats = geometry_stats(geo_cases)
     if stats:
-        print(f"\nrandom geometries ({stats['count']}): gap mean {stats['mean_pct']:.3f} %, median "
-              f"{stats['median_pct']:.3f} %, 95th pct {stats['p95_pct']:.3f} %, worst {stats['worst_pct']:.3f} %, "
-              f"SCA within 0.1 %: {100 * stats['within_0.1pct']:.0f} %")
+        line = f"\nrandom geometries ({stats['count']}, {stats['zero_optimum']} with optimum 0):"
+        for backend in sorted(k[len("certified_gap_"):] for k in stats if k.startswith("certified_gap_")):
+            cg = stats[f"certified_gap_{backend}"]
+            line += (f" {backend} certified gap median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %, "
+                     f"within 1 % on {100 * cg['within_1pct']:.0f} %;")
+        print(line)
     if not args.no_figures:
         from . import figures
 
         for c in cases + geo_cases:
             add_gaps(c)
-        made = figures.make_all(out, cases, geo_cases)
+        # the paper's figures show the nlp and sca backends (the global design is the nlp
+        # one or better, and its value is in the tables)
+        paper_cases = [dict(c, rows=[r for r in c["rows"] if r["backend"] in ("nlp", "sca")]) for c in cases]
+        made = figures.make_all(out, paper_cases, geo_cases)
+        if stats:
+            from .figures_geometry import fig_geometries_cdf
+
+            made += fig_geometries_cdf(out, stats)
         print(f"figures: {', '.join(made)}")
     print(f"{len(cases)} cases in {time.perf_counter() - t0:.1f} s; results in {out}/")
     return 0
