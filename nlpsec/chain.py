@@ -59,6 +59,9 @@ log = logging.getLogger(__name__)
 INITIAL_SPLITS = 8
 #: Cells whose best chain is above threshold + this fraction of the slack are split.
 SPLIT_FRACTION = 0.75
+#: At most this many cells are split per round, so that a round (and the time limit's
+#: granularity) stays short.
+MAX_SPLITS_PER_ROUND = 4000
 
 
 @dataclass(frozen=True)
@@ -254,10 +257,11 @@ class ChainRelaxation:
                 split = (through > thr) & (size > self.min_size)
                 if np.count_nonzero(split) == 0:
                     break
-            if self.cells.shape[0] + 3 * np.count_nonzero(split) > max_cells:
-                # keep to the budget: the cells with the best chains first
+            budget = min(max_cells - self.cells.shape[0], 3 * MAX_SPLITS_PER_ROUND)
+            if 3 * np.count_nonzero(split) > budget:
+                # keep to the budget (and each round short): the cells with the best chains first
                 idx = np.flatnonzero(split)
-                k = (max_cells - self.cells.shape[0]) // 3
+                k = budget // 3
                 if k < 1:
                     break   # the cell budget is spent: the bound so far stands
                 keep = idx[np.argsort(-through[idx])[:k]]
