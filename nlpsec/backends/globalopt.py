@@ -6,12 +6,15 @@ The method is branch and bound on our own relaxation, with the NLP as its primal
    branch and bound, the pivot search for short flights). Its value bounds the AESR of
    every design that passes :func:`nlpsec.check_feasible`; it is exactly 0.0 where Eve
    is at least as close as Bob at every reachable point.
-2. **Primal**: the NLP backend's multi-start and local search (:mod:`.nlp`), plus starts
+2. **Primal**: the NLP backend's multi-start and local search (:mod:`.nlp`), the SCA
+   backend's design (:mod:`.sca`) refined by Ipopt, plus starts
    built from what the bound knows: for each of the slots whose relaxed optimum is best,
    a trajectory through that slot's best point (straight at constant speed from q_start
    and on to q_end: feasible because the point lies in the slot's reachable set), with
    the power budget spent on the slots of positive rate, each evaluated as it is and
-   refined by Ipopt from there. A zero-power design is always a candidate. Every
+   refined by Ipopt from there. A zero-power design is always a candidate. And a move
+   Ipopt cannot make: switch off the slots that the bound's price of power λ rejects
+   (:func:`dual_pruned_power`) and re-solve from there. Every
    candidate is compared by the exact AESR on a point that passed the feasibility
    check, and the best is kept, so the result is never below any point it saw or
    ``init``.
@@ -40,12 +43,12 @@ from ..scenario import Scenario
 from ..solution import Solution
 from ._common import check_init, merge_options
 
-__all__ = ["solve", "via_point_design", "budget_power"]
+__all__ = ["solve", "via_point_design", "budget_power", "dual_pruned_power"]
 
 log = logging.getLogger(__name__)
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
-             "bound_options": None}
+             "sca": True, "bound_options": None}
 
 
 def via_point_design(scenario: Scenario, k: int, point) -> tuple[np.ndarray, np.ndarray] | None:
@@ -96,6 +99,37 @@ def budget_power(scenario: Scenario, trajectory) -> np.ndarray:
     return P
 
 
+def dual_pruned_power(scenario: Scenario, trajectory, power, lam: float) -> np.ndarray | None:
+    """Powers [W] with the slots switched off that the Lagrangian of (3a) at ``lam``
+    [1/W] rejects, R_n(P_n) - λ P_n < 0 (a slot that costs more power than it earns at
+    the bound's price), their power spread over the other transmitting slots in
+    proportion (capped at P_max). None when no slot is rejected.
+
+    Ipopt cannot make this move: P = 0 is a KKT point of every slot (the dispersion
+    slope), and a transmitting slot stays on. Measured on a random geometry (T = 62 s,
+    L = 100): the 32-start NLP powers 4 slots at 34-51 mW that this rejects."""
+    q = np.asarray(trajectory, float)
+    P = np.asarray(power, float)
+    rate = secrecy_rates(scenario, q, P, clip=False)
+    off = (P > 0) & (rate - lam * P < 0)
+    if not np.any(off):
+        return None
+    new = np.where(off, 0.0, P)
+    on = new > 0
+    if not np.any(on):
+        return new
+    freed = float(P[off].sum())
+    for _ in range(20):   # spread, capping at P_max, until nothing is left to spread
+        room = np.where(on, scenario.p_max - new, 0.0)
+        weight = np.where(room > 0, new, 0.0)
+        if freed <= 1e-15 * scenario.p_max or weight.sum() <= 0:
+            break
+        add = np.minimum(freed * weight / weight.sum(), room)
+        new = new + add
+        freed -= float(add.sum())
+    return np.minimum(new, scenario.p_max)
+
+
 def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
     """The point nearest ``path`` on the segment to the feasible trajectory ``anchor``
     that passes the mobility check: (1 - θ) path + θ anchor with the smallest θ found by
@@ -115,6 +149,13 @@ def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
         else:
             lo = mid
     return (1 - hi) * path + hi * anchor
+
+
+def _solve_nlp(scenario: Scenario, **kwargs) -> Solution:
+    """The NLP backend through the package facade (its public contract)."""
+    from .. import solve as facade
+
+    return facade(scenario, backend="nlp", **kwargs)
 
 
 def solve(
@@ -144,7 +185,9 @@ def solve(
         max(tol * upper_bound, atol). ``time_limit`` [s] (default 60): the chain
         relaxation and the seeded starts stop when it is spent (the first bound and the
         multi-start always run); then the status is ``max_iter``. ``chain`` (default
-        True) turns the chain relaxation on; ``seeds`` (default 4): how many of the
+        True) turns the chain relaxation on; ``sca`` (default True) adds the paper's
+        Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
+        ``seeds`` (default 4): how many of the
         relaxation's best slots seed a start; ``bound_options``: a dict passed to
         :func:`nlpsec.upper_bound`.
 
@@ -155,7 +198,6 @@ def solve(
     """
     from .. import upper_bound                    # the package facade, imported late
     from ..chain import ChainRelaxation
-    from . import nlp
 
     if scheme_trajectory is not None:
         raise ValueError("backend 'global' solves the joint problem only (scheme 'jtpo')")
@@ -196,17 +238,42 @@ def solve(
     consider(line_segment(scenario), np.zeros(scenario.N), "zero power")
     if user is not None:
         consider(*user, "init")
-    nlp_sol = None
-    if not closed():
-        nlp_sol = nlp.solve(scenario, None, starts=starts, seed=seed, workers=workers, init=init)
-        consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
-        log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
-
     def refine_from(q, P, how: str) -> None:
         consider(q, P, how)
         if time.perf_counter() < deadline:
-            r = nlp.solve(scenario, None, starts=1, seed=seed, workers=1, init=(q, P))
+            r = _solve_nlp(scenario, starts=1, seed=seed, workers=1, init=(q, P))
             consider(r.trajectory, r.power, how + " + ipopt")
+
+    nlp_sol = None
+    if not closed():
+        nlp_sol = _solve_nlp(scenario, starts=starts, seed=seed, workers=workers, init=init)
+        consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
+        log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
+    if not closed() and opts["sca"]:
+        # the paper's Algorithm 1 lands elsewhere than Ipopt's starts on some geometries
+        # (a random one: SCA 0.0292 where the 32-start NLP found 0.0119)
+        from .. import solve as facade
+
+        r = facade(scenario, backend="sca", seed=seed, workers=1)
+        if r.trajectory is not None:
+            refine_from(r.trajectory, r.power, "sca")
+
+    # the bound's price of power rejects slots the local optima keep on: cheap (no
+    # solver) on every candidate; Ipopt then refines the best of them while time is left
+    for _ in range(3):
+        if closed():
+            break
+        value0 = best_value()
+        for c in list(cands):
+            P1 = dual_pruned_power(scenario, c[1], c[2], bound.lam)
+            if P1 is not None:
+                consider(c[1], P1, c[3] + ", dual-pruned")
+        value1, q1, P1, how1 = max(cands, key=lambda c: c[0])
+        if value1 > value0 and not closed() and time.perf_counter() < deadline:
+            r = _solve_nlp(scenario, starts=1, seed=seed, workers=1, init=(q1, P1))
+            consider(r.trajectory, r.power, how1 + " + ipopt")
+        if best_value() <= value0:
+            break
 
     # starts from the relaxation: the best slots' relaxed optima as via points
     pts = bound.slot_points
