@@ -16,20 +16,23 @@ import time
 
 from nlpsec import Scenario, solve
 from nlpsec.backends import nlp
+from nlpsec.multistart import StartTask
 from nlpsec.starts import initial_guess
 
-OPTS = {"max_iter": 3000, "tol": 1e-9, "verbose": False}
+SETTINGS = nlp.IpoptSettings.of()
 COARSE = nlp._DEFAULTS["coarse"]
 
 
-def one_solve(scenario: Scenario, repeat: int, coarse: int = COARSE) -> tuple[float, dict]:
-    _, q, P = initial_guess(scenario, 0, 0)
+def one_solve(scenario: Scenario, repeat: int, coarse: int = COARSE):
+    kind, q, P = initial_guess(scenario, 0, 0)
+    task = StartTask(0, 0, kind, q, P)
+    options = {**nlp._DEFAULTS, "coarse": coarse}
     for n, warm in ((scenario.N, False), (scenario.N, True), (COARSE, False)):
-        nlp._solver(n, OPTS, warm)  # build outside the timing
+        nlp._solver(n, SETTINGS, warm)  # build outside the timing
     times, res = [], None
     for _ in range(repeat):
         t = time.perf_counter()
-        res = nlp._start_task((scenario, q, P, False, OPTS, coarse))
+        res = nlp.run_start(scenario, task, False, options)
         times.append(time.perf_counter() - t)
     return statistics.median(times), res
 
@@ -41,7 +44,7 @@ def main(argv=None) -> None:
     rows = []
     base = Scenario.paper(T=60.0)
     t, res = one_solve(base, args.repeat * 4)
-    rows.append(("one solve, N = 60", t, f"{res['iterations']} it, AESR {res['aesr']:.6f}"))
+    rows.append(("one solve, N = 60", t, f"{res.iterations} it, AESR {res.aesr:.6f}"))
     solve(base, starts=4, workers=2, polish=0)  # warm the pool
     times = []
     for _ in range(args.repeat):
@@ -56,9 +59,9 @@ def main(argv=None) -> None:
                 continue
             s = Scenario.paper(T=60.0, dt=60.0 / N)
             t, res = one_solve(s, args.repeat, coarse)
-            aesr = "-" if res["aesr"] is None else f"{res['aesr']:.6f}"
+            aesr = "-" if res.aesr is None else f"{res.aesr:.6f}"
             how = "cold single solve" if coarse == 0 else ("coarse-to-fine" if N > 2 * COARSE else "single solve")
-            rows.append((f"one start, N = {N} ({how})", t, f"{res['iterations']} it, {res['status']}, AESR {aesr}"))
+            rows.append((f"one start, N = {N} ({how})", t, f"{res.iterations} it, {res.status}, AESR {aesr}"))
     print("| case | median wall time [s] | notes |")
     print("|---|---|---|")
     for name, t, note in rows:

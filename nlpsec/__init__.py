@@ -6,18 +6,16 @@ Units everywhere: metres, seconds, watts (see :mod:`nlpsec.scenario`).
 from __future__ import annotations
 
 import math
-import time
-
 
 from . import trajectories
 from .backends import BACKENDS, get_backend
 from .bound import Bound, upper_bound
 from .model import aesr, check_feasible, secrecy_rates
 from .scenario import InfeasibleScenarioError, Scenario
-from .solution import SOLUTION_PRESENT, STATUSES, Solution
+from .solution import SOLUTION_PRESENT, STATUSES, Solution, SolverStats, StartResult
 
 __all__ = [
-    "Scenario", "InfeasibleScenarioError", "Solution", "STATUSES", "SOLUTION_PRESENT",
+    "Scenario", "InfeasibleScenarioError", "Solution", "StartResult", "SolverStats", "STATUSES", "SOLUTION_PRESENT",
     "SCHEMES", "BACKENDS", "solve", "aesr", "check_feasible", "secrecy_rates",
     "Bound", "upper_bound",
 ]
@@ -39,6 +37,7 @@ def solve(
     seed: int = 0,
     workers: int | None = None,
     init=None,
+    callback=None,
     **options,
 ) -> Solution:
     """Maximise the AESR of problem (7) for ``scenario`` with ``backend`` and ``scheme``.
@@ -57,7 +56,14 @@ def solve(
     workers : int, optional
         Worker processes (default: CPU count).
     init : Solution or (trajectory [m], power [W]), optional
-        A feasible initial point; for ``poft`` only its power is used.
+        A feasible initial point, run as a start of its own; for ``poft`` only its power
+        is used. The returned AESR is never below the init's (nor below any feasible
+        point the solve saw).
+    callback : callable, optional
+        ``callback(result)`` with each start's :class:`StartResult` as it finishes
+        (in task order when the starts run on worker processes); returning True stops
+        the run: the remaining starts are skipped and the best point so far is returned,
+        its message saying so (the convention of ``scipy.optimize``).
     **options
         Passed to the backend; unknown options are an error.
 
@@ -72,28 +78,14 @@ def solve(
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are {list(SCHEMES)}")
     module = get_backend(backend)
-    kwargs = dict(seed=seed, workers=workers, init=init, **options)
+    kwargs = dict(seed=seed, workers=workers, init=init, callback=callback, scheme=scheme, **options)
     if starts is not None:
         kwargs["starts"] = starts
-    t0 = time.perf_counter()
     if scheme == "jtpo":
-        sol = module.solve(scenario, None, **kwargs)
-    elif scheme == "poft":
-        sol = module.solve(scenario, trajectories.line_segment(scenario), **kwargs)
-    else:  # ftp-inf: design for infinite blocklength, evaluate at the finite L
-        design = module.solve(scenario.replace(L=math.inf), None, **kwargs)
-        if design.trajectory is None:
-            sol = design
-            sol.scenario = scenario
-        else:
-            sol = Solution.from_design(
-                scenario, design.trajectory, design.power, status=design.status,
-                message=design.message, backend=design.backend, scheme="",
-                iterations=design.iterations, starts=design.starts, history=design.history,
-                n_local_optima=design.n_local_optima, best_hits=design.best_hits,
-                info={**design.info, "design_aesr_inf": design.aesr},
-            )
-    sol.scheme = scheme
-    sol.backend = backend
-    sol.wall_time = time.perf_counter() - t0
-    return sol
+        return module.solve(scenario, None, **kwargs)
+    if scheme == "poft":
+        return module.solve(scenario, trajectories.line_segment(scenario), **kwargs)
+    # ftp-inf: design for infinite blocklength, evaluate at the finite L
+    design = module.solve(scenario.replace(L=math.inf), None, **kwargs)
+    return design.evaluated_at(scenario, info={**design.info, "design_aesr_inf": design.aesr})
+

@@ -32,7 +32,10 @@ __all__ = [
     "distances_sq",
     "snr",
     "dispersion",
+    "sqrt_dispersion",
     "rate_bracket",
+    "rate_bracket_expr",
+    "LN2",
     "secrecy_rates",
     "aesr",
     "FeasibilityReport",
@@ -81,18 +84,40 @@ def snr(scenario: Scenario, trajectory, power) -> tuple[np.ndarray, np.ndarray]:
 
 
 def dispersion(gamma: np.ndarray) -> np.ndarray:
-    """Channel dispersion V = 1 - (1 + gamma)^-2, eq. (6)."""
+    """Channel dispersion V = 1 - (1 + gamma)^-2 of eq. (6), as gamma (2 + gamma) / (1 + gamma)^2
+    (the same number; the difference form loses its digits at small gamma)."""
     gamma = np.asarray(gamma, dtype=float)
-    return 1.0 - 1.0 / (1.0 + gamma) ** 2
+    return gamma * (2.0 + gamma) / (1.0 + gamma) ** 2
+
+
+def sqrt_dispersion(gamma, root_gamma=None, xp=np):
+    """sqrt(V) of eq. (6), written sqrt(gamma) sqrt(2 + gamma) / (1 + gamma).
+
+    Stable at small gamma (no cancellation in 1 - (1 + gamma)^-2). ``root_gamma`` is
+    sqrt(gamma) when the caller has it in a smooth form (the NLP's s sqrt(g) / d, whose
+    derivative is finite at P = 0, where sqrt(gamma) has an infinite slope); ``xp`` is the
+    namespace of ``sqrt`` (numpy, or the ``casadi`` module for a symbolic expression).
+    """
+    if root_gamma is None:
+        root_gamma = xp.sqrt(gamma)
+    return root_gamma * xp.sqrt(2.0 + gamma) / (1.0 + gamma)
+
+
+def rate_bracket_expr(g_b, g_e, c_b, c_e, root_b=None, root_e=None, xp=np):
+    """The bracket of eq. (4) [bits/channel use], written once for any namespace ``xp``
+    with ``log1p`` and ``sqrt`` (numpy, or the ``casadi`` module, so the NLP's objective is
+    this very formula): (log(1 + gamma_b) - log(1 + gamma_e)) / ln 2 - c_b sqrt(V_b) -
+    c_e sqrt(V_e), with sqrt(V) from :func:`sqrt_dispersion` (``root_b``, ``root_e``:
+    sqrt(gamma) in a smooth form, optional)."""
+    rate = (xp.log1p(g_b) - xp.log1p(g_e)) / LN2
+    return rate - c_b * sqrt_dispersion(g_b, root_b, xp) - c_e * sqrt_dispersion(g_e, root_e, xp)
 
 
 def rate_bracket(g_b, g_e, c_b: float, c_e: float) -> np.ndarray:
     """The bracket of eq. (4) [bits/channel use] from the SNRs gamma_b, gamma_e and the
-    coefficients of :func:`dispersion_coefficients` (any array shapes that broadcast)."""
-    rate = np.log1p(g_b) / LN2 - np.log1p(g_e) / LN2
-    if c_b or c_e:
-        rate = rate - c_b * np.sqrt(dispersion(g_b)) - c_e * np.sqrt(dispersion(g_e))
-    return rate
+    coefficients of :func:`dispersion_coefficients` (any array shapes that broadcast);
+    :func:`rate_bracket_expr` in numpy."""
+    return np.asarray(rate_bracket_expr(np.asarray(g_b, dtype=float), np.asarray(g_e, dtype=float), c_b, c_e))
 
 
 def secrecy_rates(scenario: Scenario, trajectory, power, *, clip: bool = True) -> np.ndarray:

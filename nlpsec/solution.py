@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import json
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -14,7 +15,9 @@ from .scenario import Scenario
 __all__ = [
     "STATUSES",
     "SOLUTION_PRESENT",
+    "StartResult",
     "StartRecord",
+    "SolverStats",
     "Solution",
     "count_local_optima",
 ]
@@ -29,11 +32,34 @@ LOCAL_OPTIMUM_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
-class StartRecord:
-    """What one start of a multi-start did.
+class SolverStats:
+    """Time and iterations of a solve (CVXPY's ``solver_stats`` split).
+
+    ``setup_time`` [s]: building solvers (CasADi ``nlpsol``, CVXPY problems) over all
+    starts; ``solve_time`` [s]: the rest of the wall time; ``iterations``: of the start
+    whose point is returned (Ipopt iterations for ``nlp``, Algorithm 1 iterations for
+    ``sca``).
+    """
+
+    setup_time: float = 0.0
+    solve_time: float = 0.0
+    iterations: int = 0
+
+    def to_dict(self) -> dict:
+        return {"setup_time": self.setup_time, "solve_time": self.solve_time, "iterations": self.iterations}
+
+
+@dataclass(frozen=True)
+class StartResult:
+    """What one start of a multi-start did (the record :func:`nlpsec.solve`'s
+    ``callback`` receives).
 
     ``aesr`` is the exact model's value of the start's final point when that point is
-    feasible, else ``None``; ``wall_time`` in s.
+    feasible (after the repair of :func:`nlpsec.multistart.repair`), else ``None``;
+    ``wall_time`` and ``setup_time`` in s. ``trajectory`` [m] and ``power`` [W] are the
+    final point (``None`` when the solver returned none, and in records read back from
+    JSON); ``history`` and ``info`` hold what the backend reports per start (Algorithm 1's
+    iterations, the local search's counts).
     """
 
     index: int
@@ -45,9 +71,24 @@ class StartRecord:
     wall_time: float
     iterations: int = 0
     feasible: bool = False
+    setup_time: float = 0.0
+    trajectory: np.ndarray | None = field(default=None, compare=False, repr=False)
+    power: np.ndarray | None = field(default=None, compare=False, repr=False)
+    history: tuple = field(default=(), compare=False, repr=False)
+    info: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def converged(self) -> bool:
+        """A feasible point that the solver reports converged."""
+        return self.aesr is not None and self.status in SOLUTION_PRESENT
 
     def to_dict(self) -> dict:
-        return dict(self.__dict__)
+        """The record without its point and per-start details (JSON-ready)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.compare}
+
+
+#: The earlier name of :class:`StartResult`.
+StartRecord = StartResult
 
 
 def count_local_optima(values, rtol: float = LOCAL_OPTIMUM_RTOL) -> tuple[int, int]:
@@ -66,31 +107,43 @@ def count_local_optima(values, rtol: float = LOCAL_OPTIMUM_RTOL) -> tuple[int, i
     return len(clusters), len(clusters[0])
 
 
-@dataclass
+@dataclass(frozen=True)
 class Solution:
     """A design (trajectory, power) with its exact AESR and how it was found.
+
+    Frozen: a backend returns it complete and nobody changes it afterwards (derive a new
+    one with :func:`dataclasses.replace`).
 
     Attributes
     ----------
     aesr : float or None
         (1 - eps_bob) * mean [R_s]^+ of eq. (4), re-evaluated with :mod:`nlpsec.model`
-        on the returned point; ``None`` when no feasible point was found.
+        on the returned point [bits/channel use]; ``None`` when no feasible point was found.
     trajectory : ndarray (N, 2) or None
         Horizontal positions [m].
     power : ndarray (N,) or None
-        Transmit power per slot [W].
+        Transmit power per slot [W], every entry >= 0 exactly.
     rates : ndarray (N,) or None
         [R_s[n]]^+ per slot [bits per channel use].
     status : str
         One of :data:`STATUSES`; ``message`` holds the solver's own text.
     feasibility : FeasibilityReport or None
         :func:`nlpsec.model.check_feasible` of the returned point.
-    starts : list of StartRecord
-        For a multi-start: every start, in order.
-    history : list of dict
-        For iterative methods: one entry per iteration.
+    starts : tuple of StartResult
+        Every start, in order (one for a single start).
+    history : tuple of dict
+        For iterative methods: one entry per iteration of the returned start.
     wall_time : float
         Seconds for the whole solve.
+    stats : SolverStats
+        Setup vs solve time [s] and iterations.
+    upper_bound : float or None
+        A certified upper bound on the optimum of (7) [bits/channel use], when the
+        backend computes one.
+    certified_gap : float or None
+        (upper_bound - aesr) / upper_bound, with ``upper_bound``.
+    info : dict
+        Backend-specific diagnostics (JSON-ready values).
     """
 
     scenario: Scenario
@@ -105,15 +158,20 @@ class Solution:
     feasibility: FeasibilityReport | None = None
     wall_time: float = 0.0
     iterations: int = 0
-    starts: list[StartRecord] = field(default_factory=list)
-    history: list[dict] = field(default_factory=list)
+    starts: tuple[StartResult, ...] = ()
+    history: tuple[dict, ...] = ()
     n_local_optima: int | None = None
     best_hits: int | None = None
+    stats: SolverStats = field(default_factory=SolverStats)
+    upper_bound: float | None = None
+    certified_gap: float | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+        object.__setattr__(self, "starts", tuple(self.starts))
+        object.__setattr__(self, "history", tuple(self.history))
 
     @classmethod
     def from_design(
@@ -140,10 +198,30 @@ class Solution:
             feasibility=report, **fields,
         )
 
+    def evaluated_at(self, scenario: Scenario, **changes) -> "Solution":
+        """This design re-evaluated (feasibility, AESR, rates) for ``scenario``, e.g. a
+        design for L = inf at the finite L (the ftp-inf scheme); other fields kept."""
+        if self.trajectory is None:
+            return replace(self, scenario=scenario, **changes)
+        report = check_feasible(scenario, self.trajectory, self.power, tol=self.feasibility.tol)
+        if not report.ok:
+            return replace(self, scenario=scenario, status="infeasible", trajectory=None, power=None,
+                           aesr=None, rates=None, feasibility=report,
+                           message=f"the design failed the feasibility check at the new scenario: {report}",
+                           **changes)
+        return replace(self, scenario=scenario, aesr=aesr(scenario, self.trajectory, self.power),
+                       rates=secrecy_rates(scenario, self.trajectory, self.power), feasibility=report,
+                       **changes)
+
     @property
     def success(self) -> bool:
         """True when a feasible point is present and the solver converged."""
         return self.aesr is not None and self.status in SOLUTION_PRESENT
+
+    @property
+    def starts_failed(self) -> int:
+        """How many starts did not converge to a feasible point."""
+        return sum(1 for r in self.starts if not r.converged)
 
     @property
     def active_slots(self) -> np.ndarray:
@@ -161,6 +239,8 @@ class Solution:
             "status": self.status,
             "message": self.message,
             "aesr": self.aesr,
+            "upper_bound": self.upper_bound,
+            "certified_gap": self.certified_gap,
             "scenario": self.scenario.to_dict(),
             "trajectory": arr(self.trajectory),
             "power": arr(self.power),
@@ -168,12 +248,42 @@ class Solution:
             "feasibility": None if self.feasibility is None else self.feasibility.to_dict(),
             "wall_time": self.wall_time,
             "iterations": self.iterations,
+            "stats": self.stats.to_dict(),
             "n_local_optima": self.n_local_optima,
             "best_hits": self.best_hits,
             "starts": [s.to_dict() for s in self.starts],
-            "history": self.history,
+            "history": list(self.history),
             "info": self.info,
         }
+
+    def to_json(self, **kwargs) -> str:
+        """:meth:`to_dict` as JSON text; floats are written by ``repr``, so
+        :meth:`from_json` gives back the same design to the last bit."""
+        return json.dumps(self.to_dict(), **kwargs)
+
+    @classmethod
+    def from_json(cls, text: str) -> "Solution":
+        """The Solution saved by :meth:`to_json`, re-checked: feasibility, rates and AESR
+        are evaluated again with :mod:`nlpsec.model` on the stored design; a stored AESR
+        that differs from the model's value is a ``ValueError``."""
+        d = json.loads(text)
+        scenario = Scenario.from_dict(d["scenario"])
+        common = dict(
+            backend=d["backend"], scheme=d["scheme"], message=d["message"], wall_time=d["wall_time"],
+            iterations=d["iterations"], stats=SolverStats(**d["stats"]),
+            n_local_optima=d["n_local_optima"], best_hits=d["best_hits"],
+            starts=tuple(StartResult(**r) for r in d["starts"]), history=tuple(d["history"]),
+            upper_bound=d["upper_bound"], certified_gap=d["certified_gap"], info=d["info"],
+        )
+        if d["trajectory"] is None:
+            feas = d["feasibility"]
+            report = None if feas is None else FeasibilityReport(feas["violations"], feas["tol"])
+            return cls(scenario=scenario, status=d["status"], feasibility=report, **common)
+        tol = d["feasibility"]["tol"]
+        sol = cls.from_design(scenario, d["trajectory"], d["power"], status=d["status"], tol=tol, **common)
+        if sol.aesr != d["aesr"]:
+            raise ValueError(f"aesr in the file ({d['aesr']!r}) is not the model's value on its design ({sol.aesr!r})")
+        return sol
 
     def summary(self) -> str:
         """A few lines for a terminal."""

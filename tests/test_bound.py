@@ -71,7 +71,7 @@ def test_bound_is_above_random_feasible_designs(scenario, seed):
 @settings(max_examples=6)
 @given(scenario=scenarios())
 def test_bound_is_above_the_backends(backend, scenario):
-    opts = {"starts": 4, "workers": 1} if backend == "nlp" else {"max_iter": 40}
+    opts = {"starts": 4, "workers": 1} if backend == "nlp" else {"sca_max_iter": 40}
     sol = solve(scenario, backend=backend, **opts)
     b = upper_bound(scenario)
     assert sol.aesr is not None

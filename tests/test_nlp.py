@@ -41,7 +41,7 @@ def test_single_start_lands_on_the_sca_local_optimum(paper60):
     polished = solve(paper60, starts=1, workers=1, polish=1)
     assert_valid_solution(polished)
     assert polished.aesr > plain.aesr + 1e-3
-    assert polished.info["best_before_polish"] == plain.aesr
+    assert polished.info["best_before_refine"] == plain.aesr
 
 
 @pytest.mark.parametrize("scheme", ["poft", "ftp-inf"])
@@ -100,7 +100,7 @@ def test_unknown_backend_scheme_option(paper42):
 
 
 def test_ipopt_failure_is_a_status_not_a_crash(paper60):
-    sol = solve(paper60, starts=3, max_iter=1, polish=0)
+    sol = solve(paper60, starts=3, ipopt={"max_iter": 1}, polish=0)
     assert all(r.status == "max_iter" for r in sol.starts)
     assert sol.status in nlpsec.STATUSES
     if sol.aesr is not None:  # a feasible (not converged) point may be returned
@@ -156,8 +156,8 @@ def test_coarse_to_fine_falls_back_when_the_coarse_problem_is_infeasible():
     from nlpsec.starts import initial_guess
 
     _, q, P = initial_guess(s, 0, 0)
-    res = nlp._ipopt_coarse_to_fine(s, q, P, {"max_iter": 3000, "tol": 1e-9, "verbose": False}, 4)
-    assert res["aesr"] is not None
+    res = nlp._ipopt_coarse_to_fine(s, q, P, nlp.IpoptSettings.of(), 4)
+    assert res.aesr is not None
 
 
 @pytest.mark.parametrize("value", [-1, 1, 2.5, True])

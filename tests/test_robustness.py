@@ -19,7 +19,7 @@ from nlpsec.parallel import TaskError, run_tasks
 from conftest import assert_valid_solution, scenarios
 
 def _options(backend):
-    return {"starts": 2, "workers": 1, "polish": 1} if backend == "nlp" else {"max_iter": 40}
+    return {"starts": 2, "workers": 1, "polish": 1} if backend == "nlp" else {"sca_max_iter": 40}
 
 
 @pytest.mark.parametrize("backend", ["nlp", "sca"])
@@ -96,37 +96,45 @@ def test_nan_start_is_a_start_status(paper42):
     q = nlpsec.trajectories.line_segment(paper42)
     P = np.full(paper42.N, paper42.p_avg)
     P[3] = np.nan
-    res = nlp._ipopt(paper42, q, P, {"max_iter": 100, "tol": 1e-9, "verbose": False})
-    assert res["status"] in STATUSES
+    res = nlp._ipopt(paper42, q, P, nlp.IpoptSettings.of({"max_iter": 100}))
+    assert res.status in STATUSES
     q = q.copy()
     q[5, 0] = np.nan
-    res = nlp._ipopt(paper42, q, P, {"max_iter": 100, "tol": 1e-9, "verbose": False})
-    assert res["status"] == "solver_error" and res["aesr"] is None
+    res = nlp._ipopt(paper42, q, P, nlp.IpoptSettings.of({"max_iter": 100}))
+    assert res.status == "solver_error" and res.aesr is None
+
+
+def _failing_solver(monkeypatch, fails):
+    """Make the CasADi solver call raise (as CasADi does on internal failures) on the
+    calls for which ``fails(call number)`` is true."""
+    real = nlp._solver
+    seen = []
+
+    def flaky(*args, **kwargs):
+        solver, setup = real(*args, **kwargs)
+
+        def call(**kw):
+            seen.append(1)
+            if fails(len(seen)):
+                raise RuntimeError("injected CasADi failure")
+            return solver(**kw)
+
+        return type("Flaky", (), {"__call__": staticmethod(call), "stats": staticmethod(solver.stats)})(), setup
+
+    monkeypatch.setattr(nlp, "_solver", flaky)
 
 
 def test_failed_starts_are_counted_and_the_best_feasible_wins(paper42, monkeypatch):
-    real = nlp._ipopt
-    seen = []
-
-    def flaky(scenario, q0, P0, options, s_ub=None, fix_trajectory=False):
-        seen.append(1)
-        if len(seen) % 2 == 0:
-            raise RuntimeError("injected CasADi failure")
-        return real(scenario, q0, P0, options, s_ub, fix_trajectory)
-
-    monkeypatch.setattr(nlp, "_ipopt", flaky)
+    _failing_solver(monkeypatch, lambda k: k % 2 == 0)
     sol = solve(paper42, starts=6, workers=1, polish=0)
     assert_valid_solution(sol)
     failed = [r for r in sol.starts if r.status == "solver_error"]
     assert len(failed) == 3 and all("injected" in r.message for r in failed)
-    assert sol.info["starts_failed"] == 3
+    assert sol.starts_failed == 3
 
 
 def test_every_start_failing_is_a_status(paper42, monkeypatch):
-    def broken(*a, **k):
-        raise RuntimeError("injected")
-
-    monkeypatch.setattr(nlp, "_ipopt", broken)
+    _failing_solver(monkeypatch, lambda k: True)
     sol = solve(paper42, starts=3, workers=1, polish=0)
     assert sol.aesr is None and sol.trajectory is None
     assert sol.status == "solver_error" and "no start" in sol.message

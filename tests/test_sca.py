@@ -73,8 +73,10 @@ def test_all_zero_initial_power_stays_off(paper42):
     q = nlpsec.trajectories.line_segment(paper42)
     sol = solve(paper42, backend="sca", init=(q, np.zeros(paper42.N)))
     assert_valid_solution(sol)
-    assert sol.aesr == 0.0
-    assert sol.status in nlpsec.STATUSES
+    # the init is a start of its own, after the paper's start 0: that start stays off
+    assert [r.kind for r in sol.starts] == ["line-segment", "init"]
+    assert sol.starts[1].aesr == 0.0 and sol.starts[1].status in nlpsec.STATUSES
+    assert sol.aesr == sol.starts[0].aesr
 
 
 def test_clarabel_failure_is_a_status(paper42):
@@ -86,7 +88,7 @@ def test_clarabel_failure_is_a_status(paper42):
 
 
 def test_max_iter_of_algorithm1(paper42):
-    sol = solve(paper42, backend="sca", max_iter=2)
+    sol = solve(paper42, backend="sca", sca_max_iter=2)
     assert sol.status == "max_iter" and sol.iterations == 2
     assert_valid_solution(sol)
 
@@ -103,10 +105,13 @@ def test_bad_options(paper42):
 
 def test_rebuild_loop_gives_the_same_iterates(paper42):
     _, q, P = initial_guess(paper42, 0, 0)
-    a = algorithm1(paper42, q, P, max_iter=3)
-    b = algorithm1(paper42, q, P, max_iter=3, rebuild=True)
-    # same problems, compiled anew: equal up to the solver's tolerance
-    assert a["aesr"] == pytest.approx(b["aesr"], rel=1e-6)
+    a = algorithm1(paper42, q, P)
+    b = algorithm1(paper42, q, P, rebuild=True)
+    # same problems, compiled anew: the iterates agree to Clarabel's 1e-8 per subproblem,
+    # which the early iterations amplify to ~1e-6 (the surrogate moves fast there); the
+    # converged points agree to ~1e-10
+    assert a["iterations"] == b["iterations"]
+    assert a["aesr"] == pytest.approx(b["aesr"], rel=1e-8)
 
 
 def test_sca_from_the_nlp_solution_stays_there(paper42):

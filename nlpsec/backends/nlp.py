@@ -27,28 +27,32 @@ power in units of P_max; the speed constraint (1a) written as
 (|q[n+1] - q[n]|^2 / (v_max dt)^2 - 1) * v_max dt / H <= 0, whose gradient is of order
 one for every dt (the plain squared move over (v_max dt)^2 has gradients of order
 H / (v_max dt), 100 at N = 600, where Ipopt then needed 186 iterations instead of 70).
-Ipopt then sees numbers of order one. One ``nlpsol`` is built per slot count N (and option set) and
-cached in each process; everything scenario-specific is the parameter vector ``p``,
-the bounds and the initial guess.
+Ipopt then sees numbers of order one (:class:`nlpsec.scaling.ScaledScenario`, shared with
+the SCA). One ``nlpsol`` is built per slot count N and Ipopt option set and cached in
+each process; everything scenario-specific is the parameter vector ``p`` (named fields
+of :class:`NLPParams`), the bounds and the initial guess. The rate is
+:func:`nlpsec.model.rate_bracket_expr` itself, evaluated on CasADi symbols.
+
+Multi-start, ``init`` and the choice of the best point are :mod:`nlpsec.multistart`'s;
+this module solves one start (:func:`run_start`) and refines (:func:`refine`).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from ..starts import initial_guess
-from ..model import check_feasible, dispersion_coefficients, aesr as exact_aesr
-from ..parallel import TaskError, run_tasks
+from .. import multistart
+from ..model import check_feasible, rate_bracket_expr, aesr as exact_aesr
+from ..scaling import ScaledScenario
 from ._common import check_init, merge_options
 from ..scenario import Scenario
-from ..solution import SOLUTION_PRESENT, Solution, StartRecord, count_local_optima
+from ..solution import SOLUTION_PRESENT, Solution, StartResult
 
-__all__ = ["solve"]
+__all__ = ["solve", "run_start", "refine", "NLPParams", "IPOPT_DEFAULTS"]
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +65,12 @@ _IPOPT_STATUS = {
     "Infeasible_Problem_Detected": "infeasible",
 }
 
-_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "polish": 6, "verbose": False, "coarse": 60}
+#: Ipopt options of every solve (``ipopt=`` adds to or overrides them). The variables
+#: are scaled by hand (module docstring); Ipopt's gradient-based scaling, computed once
+#: at the start, made N = 600 fail in restoration.
+IPOPT_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "constr_viol_tol": 1e-9, "nlp_scaling_method": "none"}
+
+_DEFAULTS = {"ipopt": None, "polish": 6, "verbose": False, "coarse": 60}
 
 # Ipopt's initial barrier parameter for a start that is already near a solution (the
 # resampled coarse solution): the default 0.1 first pushes the point away from it.
@@ -74,65 +83,79 @@ _SOLVERS: dict = {}
 # problem data (numpy only) and the cached CasADi solver
 # ----------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class _Scaled:
-    """Scenario numbers in solver units: lengths / H around ``centre``, power / P_max."""
+class IpoptSettings:
+    """The Ipopt options of one solver (``options``: sorted (name, value) pairs, so the
+    record is hashable and is the solver cache key with N) and whether it prints."""
 
-    scenario: Scenario
+    options: tuple
+    verbose: bool = False
 
-    @property
-    def unit(self) -> float:
-        return self.scenario.H
-
-    @property
-    def centre(self) -> np.ndarray:
-        s = self.scenario
-        return 0.5 * (np.asarray(s.q_start) + np.asarray(s.q_end))
-
-    def to_solver(self, q: np.ndarray) -> np.ndarray:
-        return (np.asarray(q, dtype=float) - self.centre) / self.unit
-
-    def from_solver(self, q: np.ndarray) -> np.ndarray:
-        return np.asarray(q) * self.unit + self.centre
-
-    def params(self) -> np.ndarray:
-        s = self.scenario
-        bob = self.to_solver(s.bob)
-        eve = self.to_solver(s.eve)
-        gain = s.xi0 * s.p_max / s.H**2
-        c_b, c_e = dispersion_coefficients(s)
-        inv_step2 = (self.unit / s.step) ** 2
-        return np.array([bob[0], bob[1], eve[0], eve[1], gain, c_b, c_e, inv_step2])
-
-    def bounds(self, s_ub=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        s = self.scenario
-        N = s.N
-        qs, qe = self.to_solver(s.q_start), self.to_solver(s.q_end)
-        lbx = np.concatenate([np.full(2 * N, -np.inf), np.zeros(N)])
-        ubx = np.concatenate([np.full(2 * N, np.inf), np.ones(N)])
-        if s_ub is not None:
-            ubx[2 * N:] = np.minimum(1.0, s_ub)
-        for k, (a, b) in enumerate(zip(qs, qe)):
-            lbx[k * N] = ubx[k * N] = a
-            lbx[k * N + N - 1] = ubx[k * N + N - 1] = b
-        lbg = np.concatenate([np.full(N - 1, -np.inf), [-np.inf]])
-        ubg = np.concatenate([np.zeros(N - 1), [s.p_avg / s.p_max]])
-        return lbx, ubx, lbg, ubg
-
-    def pack(self, q, P) -> np.ndarray:
-        z = self.to_solver(q)
-        s = np.sqrt(np.clip(np.asarray(P, dtype=float) / self.scenario.p_max, 0.0, 1.0))
-        return np.concatenate([z[:, 0], z[:, 1], s])
-
-    def unpack(self, x) -> tuple[np.ndarray, np.ndarray]:
-        N = self.scenario.N
-        x = np.asarray(x, dtype=float).ravel()
-        q = self.from_solver(np.column_stack([x[:N], x[N:2 * N]]))
-        q[0], q[-1] = self.scenario.q_start, self.scenario.q_end
-        P = self.scenario.p_max * np.clip(x[2 * N:], 0.0, 1.0) ** 2
-        return q, P
+    @classmethod
+    def of(cls, ipopt: dict | None = None, verbose: bool = False) -> "IpoptSettings":
+        return cls(tuple(sorted({**IPOPT_DEFAULTS, **(ipopt or {})}.items())), bool(verbose))
 
 
-def _build_solver(N: int, max_iter: int, tol: float, verbose: bool, warm: bool = False):
+@dataclass(frozen=True)
+class NLPParams:
+    """The NLP's parameter vector ``p`` by name (solver units, :mod:`nlpsec.scaling`):
+    Bob and Eve, the gain g of (5), the dispersion factors of (4) and 1 / step^2 of (1a)."""
+
+    bob_x: object
+    bob_y: object
+    eve_x: object
+    eve_y: object
+    gain: object
+    c_b: object
+    c_e: object
+    inv_step2: object
+
+    @classmethod
+    def of(cls, sc: ScaledScenario) -> "NLPParams":
+        s = sc.scenario
+        return cls(sc.bob[0], sc.bob[1], sc.eve[0], sc.eve[1], sc.gain, sc.c_b, sc.c_e, (sc.unit / s.step) ** 2)
+
+    @classmethod
+    def symbols(cls, ca) -> tuple:
+        """(the CasADi vector p, NLPParams of its entries)."""
+        p = ca.SX.sym("p", len(fields(cls)))
+        return p, cls(*(p[i] for i in range(len(fields(cls)))))
+
+    def vector(self) -> np.ndarray:
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
+
+
+def _bounds(sc: ScaledScenario, s_ub=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """lbx, ubx, lbg, ubg of the NLP: (1b) as fixed ends, s in [0, min(1, s_ub)], (1a), (3a)."""
+    s = sc.scenario
+    N = s.N
+    lbx = np.concatenate([np.full(2 * N, -np.inf), np.zeros(N)])
+    ubx = np.concatenate([np.full(2 * N, np.inf), np.ones(N)])
+    if s_ub is not None:
+        ubx[2 * N:] = np.minimum(1.0, s_ub)
+    for k, (a, b) in enumerate(zip(sc.q_start, sc.q_end)):
+        lbx[k * N] = ubx[k * N] = a
+        lbx[k * N + N - 1] = ubx[k * N + N - 1] = b
+    lbg = np.full(N, -np.inf)
+    ubg = np.concatenate([np.zeros(N - 1), [s.p_avg / s.p_max]])
+    return lbx, ubx, lbg, ubg
+
+
+def _pack(sc: ScaledScenario, q, P) -> np.ndarray:
+    z = sc.to_solver(q)
+    s = np.sqrt(np.clip(np.asarray(P, dtype=float) / sc.scenario.p_max, 0.0, 1.0))
+    return np.concatenate([z[:, 0], z[:, 1], s])
+
+
+def _unpack(sc: ScaledScenario, x) -> tuple[np.ndarray, np.ndarray]:
+    N = sc.scenario.N
+    x = np.asarray(x, dtype=float).ravel()
+    q = sc.from_solver(np.column_stack([x[:N], x[N:2 * N]]))
+    q[0], q[-1] = sc.scenario.q_start, sc.scenario.q_end
+    P = sc.scenario.p_max * np.clip(x[2 * N:], 0.0, 1.0) ** 2
+    return q, P
+
+
+def _build_solver(N: int, settings: IpoptSettings, warm: bool = False):
     """Problem (7) for N slots as a CasADi ``nlpsol`` (Ipopt, exact Hessian).
 
     ``warm`` starts Ipopt's barrier at ``_WARM_MU_INIT`` instead of 0.1.
@@ -140,42 +163,35 @@ def _build_solver(N: int, max_iter: int, tol: float, verbose: bool, warm: bool =
     import casadi as ca
 
     X, Y, S = ca.SX.sym("x", N), ca.SX.sym("y", N), ca.SX.sym("s", N)
-    p = ca.SX.sym("p", 8)
-    bx, by, ex, ey, gain, c_b, c_e, inv_step2 = (p[i] for i in range(8))
-    d2_b = (X - bx) ** 2 + (Y - by) ** 2 + 1.0  # eq. (2), in units of H^2
-    d2_e = (X - ex) ** 2 + (Y - ey) ** 2 + 1.0
-    g_b = gain * S**2 / d2_b  # eq. (5)
-    g_e = gain * S**2 / d2_e
-    # sqrt(V) of eq. (6), smooth at s = 0 (see the module docstring)
-    sv_b = S * ca.sqrt(gain) * ca.sqrt(2.0 + g_b) / (ca.sqrt(d2_b) * (1.0 + g_b))
-    sv_e = S * ca.sqrt(gain) * ca.sqrt(2.0 + g_e) / (ca.sqrt(d2_e) * (1.0 + g_e))
-    rate = (ca.log1p(g_b) - ca.log1p(g_e)) / math.log(2.0) - c_b * sv_b - c_e * sv_e  # eq. (4)
+    p, par = NLPParams.symbols(ca)
+    d2_b = (X - par.bob_x) ** 2 + (Y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
+    d2_e = (X - par.eve_x) ** 2 + (Y - par.eve_y) ** 2 + 1.0
+    g_b = par.gain * S**2 / d2_b  # eq. (5)
+    g_e = par.gain * S**2 / d2_e
+    # sqrt(gamma) = s sqrt(g) / d: smooth at s = 0 (see the module docstring)
+    root_b = S * ca.sqrt(par.gain) / ca.sqrt(d2_b)
+    root_e = S * ca.sqrt(par.gain) / ca.sqrt(d2_e)
+    rate = rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
     f = -ca.sum1(rate) / N
     # (1a) as (|dq|^2 / step^2 - 1) * step / H <= 0: its gradient is O(1) for any step
-    speed = (((X[1:] - X[:-1]) ** 2 + (Y[1:] - Y[:-1]) ** 2) * inv_step2 - 1.0) / ca.sqrt(inv_step2)
+    speed = (((X[1:] - X[:-1]) ** 2 + (Y[1:] - Y[:-1]) ** 2) * par.inv_step2 - 1.0) / ca.sqrt(par.inv_step2)
     avg_power = ca.sum1(S**2) / N  # (3a)
     nlp = {"x": ca.vertcat(X, Y, S), "p": p, "f": f, "g": ca.vertcat(speed, avg_power)}
-    opts = {
-        "print_time": False,
-        "ipopt.print_level": 5 if verbose else 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": int(max_iter),
-        "ipopt.tol": float(tol),
-        "ipopt.constr_viol_tol": 1e-9,
-        # the variables are scaled by hand (module docstring); Ipopt's gradient-based
-        # scaling, computed once at the start, made N = 600 fail in restoration
-        "ipopt.nlp_scaling_method": "none",
-    }
+    opts = {"print_time": False, "ipopt.print_level": 5 if settings.verbose else 0, "ipopt.sb": "yes"}
+    opts.update({f"ipopt.{k}": v for k, v in settings.options})
     if warm:
         opts["ipopt.mu_init"] = _WARM_MU_INIT
     return ca.nlpsol("p1", "ipopt", nlp, opts)
 
 
-def _solver(N: int, options: dict, warm: bool = False):
-    key = (N, options["max_iter"], options["tol"], options["verbose"], warm)
-    if key not in _SOLVERS:
-        _SOLVERS[key] = _build_solver(N, options["max_iter"], options["tol"], options["verbose"], warm)
-    return _SOLVERS[key]
+def _solver(N: int, settings: IpoptSettings, warm: bool = False) -> tuple[object, float]:
+    """(the cached solver, seconds spent building it now: 0 when it was cached)."""
+    key = (N, settings, warm)
+    if key in _SOLVERS:
+        return _SOLVERS[key], 0.0
+    t0 = time.perf_counter()
+    _SOLVERS[key] = _build_solver(N, settings, warm)
+    return _SOLVERS[key], time.perf_counter() - t0
 
 
 def _resample(a, n: int) -> np.ndarray:
@@ -192,7 +208,13 @@ def _resample(a, n: int) -> np.ndarray:
     return a[i] * (1.0 - w) + a[i + 1] * w
 
 
-def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, options: dict, coarse: int) -> dict:
+def _combined(first: StartResult, then: StartResult) -> StartResult:
+    """``then`` with the iterations and times of ``first`` added (two levels of one start)."""
+    return replace(then, iterations=then.iterations + first.iterations,
+                   wall_time=then.wall_time + first.wall_time, setup_time=then.setup_time + first.setup_time)
+
+
+def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, settings: IpoptSettings, coarse: int) -> StartResult:
     """Solve on ``coarse`` slots (dt = T / coarse) from (q0, P0) resampled, resample the
     solution onto N slots and finish there with a warm-started barrier.
 
@@ -203,120 +225,155 @@ def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, options: dict, coarse: int
     try:
         small = scenario.replace(dt=scenario.T / coarse)
     except ValueError:  # too few coarse moves to join q_start and q_end
-        return _ipopt(scenario, q0, P0, options)
-    c = _ipopt(small, _resample(q0, coarse), _resample(P0, coarse), options)
-    if c["q"] is None or c["status"] not in SOLUTION_PRESENT:
-        return _ipopt(scenario, q0, P0, options)
-    q1, P1 = _resample(c["q"], scenario.N), _resample(c["P"], scenario.N)
+        return _ipopt(scenario, q0, P0, settings)
+    c = _ipopt(small, _resample(q0, coarse), _resample(P0, coarse), settings)
+    if c.trajectory is None or c.status not in SOLUTION_PRESENT:
+        return _combined(c, _ipopt(scenario, q0, P0, settings))
+    q1, P1 = _resample(c.trajectory, scenario.N), _resample(c.power, scenario.N)
     P1 *= min(1.0, scenario.p_avg / max(float(np.mean(P1)), 1e-300))
-    f = _ipopt(scenario, q1, P1, options, warm=True)
-    if f["aesr"] is None or f["status"] not in SOLUTION_PRESENT:
-        f = _ipopt(scenario, q0, P0, options)
-    f["iterations"] += c["iterations"]
-    f["wall_time"] += c["wall_time"]
-    return f
+    f = _ipopt(scenario, q1, P1, settings, warm=True)
+    if f.aesr is None or f.status not in SOLUTION_PRESENT:
+        f = _ipopt(scenario, q0, P0, settings)
+    return _combined(c, f)
 
 
-def _ipopt(scenario: Scenario, q0, P0, options: dict, s_ub=None, fix_trajectory: bool = False,
-           warm: bool = False) -> dict:
-    """One Ipopt solve of (7) from (q0, P0); returns the point and the solver's verdict.
+def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_trajectory: bool = False,
+           warm: bool = False) -> StartResult:
+    """One Ipopt solve of (7) from (q0 [m], P0 [W]): the point and the solver's verdict
+    (index, seed and kind are the caller's to set).
 
     ``fix_trajectory`` fixes x, y at ``q0`` through equal bounds (Ipopt treats them as
     parameters), which leaves the power-only problem of the POFT scheme.
     ``s_ub`` caps s = sqrt(P / P_max) per slot. ``warm``: (q0, P0) is near a solution.
     """
-    sc = _Scaled(scenario)
+    sc = ScaledScenario(scenario)
     N = scenario.N
-    lbx, ubx, lbg, ubg = sc.bounds(s_ub)
+    lbx, ubx, lbg, ubg = _bounds(sc, s_ub)
     if fix_trajectory:
         z = sc.to_solver(q0)
         lbx[:N] = ubx[:N] = z[:, 0]
         lbx[N:2 * N] = ubx[N:2 * N] = z[:, 1]
-    x0 = np.clip(sc.pack(q0, P0), lbx, ubx)
+    x0 = np.clip(_pack(sc, q0, P0), lbx, ubx)
     t0 = time.perf_counter()
+    verdict = dict(index=-1, seed=0, kind="", aesr=None)
     try:
-        solver = _solver(N, options, warm)
-        out = solver(x0=x0, p=sc.params(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        solver, setup = _solver(N, settings, warm)
+        out = solver(x0=x0, p=NLPParams.of(sc).vector(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         text = str(stats.get("return_status", "unknown"))
-        status = _IPOPT_STATUS.get(text, "solver_error")
-        iters = int(stats.get("iter_count", 0))
-        q, P = sc.unpack(np.asarray(out["x"]))
+        q, P = _unpack(sc, np.asarray(out["x"]))
     except Exception as exc:  # CasADi raises on NaN inputs and internal failures
-        return {"q": None, "P": None, "status": "solver_error", "message": str(exc).strip()[:300],
-                "iterations": 0, "wall_time": time.perf_counter() - t0, "aesr": None}
+        return StartResult(status="solver_error", message=str(exc).strip()[:300],
+                           wall_time=time.perf_counter() - t0, **verdict)
     if fix_trajectory:
         q = np.array(q0, dtype=float)
-    value = exact_aesr(scenario, q, P) if check_feasible(scenario, q, P).ok else None
-    return {"q": q, "P": P, "status": status, "message": text, "iterations": iters,
-            "wall_time": time.perf_counter() - t0, "aesr": value}
+    if check_feasible(scenario, q, P).ok:
+        verdict["aesr"] = exact_aesr(scenario, q, P)
+    return StartResult(status=_IPOPT_STATUS.get(text, "solver_error"), message=text,
+                       iterations=int(stats.get("iter_count", 0)), wall_time=time.perf_counter() - t0,
+                       setup_time=setup, feasible=verdict["aesr"] is not None, trajectory=q, power=P,
+                       **verdict)
 
 
 # ----------------------------------------------------------------------------------
-# multi-start
+# one start, and the local search that refines the best ones
 # ----------------------------------------------------------------------------------
-def _start_task(task) -> dict:
-    scenario, q0, P0, fixed, options, coarse = task
+def run_start(scenario: Scenario, task, fixed: bool, options: dict) -> StartResult:
+    """Ipopt from one :class:`nlpsec.multistart.StartTask` (coarse-to-fine for large N)."""
+    settings = IpoptSettings.of(options["ipopt"], options["verbose"])
+    coarse = options["coarse"]
     if coarse and not fixed and scenario.N > 2 * coarse:
-        return _ipopt_coarse_to_fine(scenario, q0, P0, options, coarse)
-    return _ipopt(scenario, q0, P0, options, fix_trajectory=fixed)
+        res = _ipopt_coarse_to_fine(scenario, task.trajectory, task.power, settings, coarse)
+    else:
+        res = _ipopt(scenario, task.trajectory, task.power, settings, fix_trajectory=fixed)
+    return replace(res, index=task.index, seed=task.seed, kind=task.kind)
 
 
-def _polish_task(task) -> dict:
+@dataclass(frozen=True)
+class _PolishTask:
+    scenario: Scenario
+    start: StartResult
+    fixed: bool
+    settings: IpoptSettings
+
+
+def _polish_task(task: _PolishTask) -> StartResult:
     """Local search over the set of transmitting slots (:func:`_polish`)."""
-    scenario, result, fixed, options = task
-    return _polish(scenario, result, fixed, options)
+    return _polish(task.scenario, task.start, task.fixed, task.settings)
 
 
-def _polish(scenario: Scenario, best: dict, fixed: bool, options: dict) -> dict:
+def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptSettings) -> StartResult:
     """Escape a local optimum by switching off the first and/or last transmitting slot.
 
     Ipopt keeps the active set it converged to (P = 0 is a KKT point because of the
     dispersion slope). Move: bound P = 0 on the first and last active slot, re-solve,
     lift the bound and re-solve from there; keep the result if it is feasible and
     better; try both ends together, then each end alone; repeat while it improves.
+    The result keeps the start's index, with kind ``"polish:<kind>"`` and the counts in
+    ``info``.
     """
-    moves = 0
-    solves = 0
+    start = best
+    moves = solves = 0
     while True:
-        active = np.flatnonzero(best["P"] > 1e-6 * scenario.p_max)
+        active = np.flatnonzero(best.power > 1e-6 * scenario.p_max)
         if active.size < 2:
             break
         improved = False
         for ends in ((active[0], active[-1]), (active[0],), (active[-1],)):
             s_ub = np.ones(scenario.N)
             s_ub[list(ends)] = 0.0
-            off = _ipopt(scenario, best["q"], best["P"], options, s_ub, fixed)
+            off = _ipopt(scenario, best.trajectory, best.power, settings, s_ub, fixed)
             solves += 1
-            if off["q"] is None:
+            if off.trajectory is None:
                 continue
-            back = _ipopt(scenario, off["q"], off["P"], options, None, fixed)
+            back = _ipopt(scenario, off.trajectory, off.power, settings, None, fixed)
             solves += 1
-            cands = [r for r in (off, back) if r["aesr"] is not None and r["status"] in SOLUTION_PRESENT]
+            cands = [r for r in (off, back) if r.converged]
             if not cands:
                 continue
-            cand = max(cands, key=lambda r: r["aesr"])
-            if cand["aesr"] > best["aesr"] * (1.0 + 1e-9):
+            cand = max(cands, key=lambda r: r.aesr)
+            if cand.aesr > best.aesr * (1.0 + 1e-9):
                 best = cand
                 moves += 1
                 improved = True
                 break
         if not improved:
             break
-    return dict(best, polish_moves=moves, polish_solves=solves)
+    return replace(best, index=start.index, seed=start.seed, kind=f"polish:{start.kind}",
+                   info={"polish_moves": moves, "polish_solves": solves})
+
+
+def refine(scenario: Scenario, results, fixed: bool, options: dict, workers) -> tuple[list, dict]:
+    """The local search of :func:`_polish` from the best ``options["polish"]`` distinct
+    local optima among the converged starts (on the pool); (refined results, counts)."""
+    converged = sorted((r for r in results if r.converged), key=lambda r: -r.aesr)
+    reps: list[StartResult] = []
+    for r in converged:
+        if all(abs(r.aesr - x.aesr) > 1e-6 * x.aesr for x in reps):
+            reps.append(r)
+    reps = reps[: options["polish"]]
+    if not reps:
+        return [], {}
+    settings = IpoptSettings.of(options["ipopt"], options["verbose"])
+    polished = multistart.run_all(_polish_task, [_PolishTask(scenario, r, fixed, settings) for r in reps], workers)
+    info = {"polish_moves": sum(r.info["polish_moves"] for r in polished),
+            "polish_solves": sum(r.info["polish_solves"] for r in polished)}
+    return polished, info
 
 
 def solve(
     scenario: Scenario,
     scheme_trajectory: np.ndarray | None = None,
     *,
+    scheme: str = "jtpo",
     starts: int = 32,
     seed: int = 0,
     workers: int | None = None,
     init=None,
+    callback=None,
     **options,
 ) -> Solution:
-    """Multi-start Ipopt on problem (7); the best feasible converged start wins.
+    """Multi-start Ipopt on problem (7) through :func:`nlpsec.multistart.solve`.
 
     Parameters
     ----------
@@ -324,6 +381,8 @@ def solve(
         The problem (its L may be ``inf``).
     scheme_trajectory : array (N, 2) or None
         When given, the trajectory is fixed to it [m] and only the power is optimised.
+    scheme : str
+        Recorded on the Solution.
     starts : int
         Number of starts (>= 1); start 0 is the line-segment trajectory with P = P_bar.
     seed : int
@@ -332,12 +391,15 @@ def solve(
         Worker processes (default: CPU count); 1 runs in this process.
     init : Solution or (trajectory, power), optional
         An extra start (must be feasible), e.g. another backend's solution.
+    callback : callable, optional
+        See :func:`nlpsec.solve`.
     **options
-        ``max_iter`` (Ipopt, default 3000), ``tol`` (default 1e-9), ``polish``
-        (how many of the best distinct local optima get the active-set local search
-        of :func:`_polish`, default 6; 0 turns it off), ``coarse`` (when N > 2 *
-        coarse, each start is first solved on ``coarse`` slots and refined on N, see
-        :func:`_ipopt_coarse_to_fine`; default 60, 0 turns it off), ``verbose``.
+        ``ipopt`` (dict of Ipopt options over :data:`IPOPT_DEFAULTS`, e.g.
+        ``{"max_iter": 100}`` Ipopt iterations per solve), ``polish`` (how many of the
+        best distinct local optima get the active-set local search of :func:`_polish`,
+        default 6; 0 turns it off), ``coarse`` (when N > 2 * coarse, each start is first
+        solved on ``coarse`` slots and refined on N, see :func:`_ipopt_coarse_to_fine`;
+        default 60, 0 turns it off), ``verbose`` (Ipopt prints).
     """
     opts = merge_options("nlp", options, _DEFAULTS, starts)
     for name in ("polish", "coarse"):
@@ -345,56 +407,8 @@ def solve(
             raise ValueError(f"{name} must be an integer >= 0, got {opts[name]!r}")
     if opts["coarse"] == 1:
         raise ValueError("coarse must be 0 (off) or >= 2 slots, got 1")
+    if opts["ipopt"] is not None and not isinstance(opts["ipopt"], dict):
+        raise ValueError(f"ipopt must be a dict of Ipopt options, e.g. {{'max_iter': 100}}, got {opts['ipopt']!r}")
     user = check_init(scenario, init)
-    t0 = time.perf_counter()
-    fixed = scheme_trajectory is not None
-    guesses = [initial_guess(scenario, k, seed) for k in range(starts)]
-    if fixed:
-        guesses = [(kind, np.asarray(scheme_trajectory, dtype=float), P) for kind, _, P in guesses]
-    if user is not None:
-        guesses.append(("init", user[0] if not fixed else np.asarray(scheme_trajectory), user[1]))
-    solver_opts = {k: opts[k] for k in ("max_iter", "tol", "verbose")}
-    tasks = [(scenario, q, P, fixed, solver_opts, opts["coarse"]) for _, q, P in guesses]
-    results = run_tasks(_start_task, tasks, workers)
-
-    records = []
-    for k, ((kind, _, _), res) in enumerate(zip(guesses, results)):
-        if isinstance(res, TaskError):
-            res = {"q": None, "P": None, "status": "solver_error", "message": res.message,
-                   "iterations": 0, "wall_time": 0.0, "aesr": None}
-            results[k] = res
-        records.append(StartRecord(
-            index=k, seed=seed, kind=kind, status=res["status"], message=res["message"],
-            aesr=res["aesr"], wall_time=res["wall_time"], iterations=res["iterations"],
-            feasible=res["aesr"] is not None,
-        ))
-    converged = [r for r in results if r["aesr"] is not None and r["status"] in SOLUTION_PRESENT]
-    n_opt, hits = count_local_optima([r["aesr"] for r in converged])
-    pool = converged or [r for r in results if r["aesr"] is not None]
-    info = {"starts_failed": sum(1 for r in results if r["status"] not in SOLUTION_PRESENT)}
-    if not pool:
-        statuses = sorted({r["status"] for r in results})
-        return Solution(
-            scenario=scenario, backend="nlp", scheme="", status="solver_error" if "solver_error" in statuses else statuses[0],
-            message=f"no start returned a feasible point (start statuses: {statuses})",
-            wall_time=time.perf_counter() - t0, starts=records, n_local_optima=0, best_hits=0, info=info,
-        )
-    # distinct local optima, best first, one representative each
-    pool.sort(key=lambda r: -r["aesr"])
-    reps = []
-    for r in pool:
-        if all(abs(r["aesr"] - x["aesr"]) > 1e-6 * x["aesr"] for x in reps):
-            reps.append(r)
-    best = reps[0]
-    if opts["polish"] and converged:
-        polished = run_tasks(_polish_task, [(scenario, r, fixed, solver_opts) for r in reps[: opts["polish"]]], workers)
-        polished = [r for r in polished if not isinstance(r, TaskError)]
-        info["polish_moves"] = sum(r["polish_moves"] for r in polished)
-        info["polish_solves"] = sum(r["polish_solves"] for r in polished)
-        info["best_before_polish"] = best["aesr"]
-        best = max([best, *polished], key=lambda r: r["aesr"])
-    return Solution.from_design(
-        scenario, best["q"], best["P"], status=best["status"], message=best["message"],
-        backend="nlp", scheme="", wall_time=time.perf_counter() - t0,
-        iterations=best["iterations"], starts=records, n_local_optima=n_opt, best_hits=hits, info=info,
-    )
+    return multistart.solve(scenario, "nlp", scheme, scheme_trajectory, starts=starts, seed=seed,
+                            workers=workers, init=user, callback=callback, options=opts)

@@ -41,21 +41,20 @@ import warnings
 
 import numpy as np
 
+from .. import multistart
+from ..model import LN2, check_feasible, dispersion, sqrt_dispersion
 from ..model import aesr as exact_aesr
-from ..model import check_feasible, dispersion_coefficients
-from ..parallel import TaskError, run_tasks
+from ..scaling import ScaledScenario
 from ._common import check_init, merge_options
 from ..scenario import Scenario
-from ..solution import Solution, StartRecord, count_local_optima
-from ..starts import initial_guess
+from ..solution import Solution, StartResult
 
-__all__ = ["solve", "SCAProblems"]
+__all__ = ["solve", "run_start", "algorithm1", "SCAProblems"]
 
 log = logging.getLogger(__name__)
-LN2 = math.log(2.0)
 
 _DEFAULTS = {
-    "max_iter": 200,
+    "sca_max_iter": 200,  # Algorithm 1 iterations (Clarabel's own: clarabel={"max_iter": ...})
     "tau": 1e-6,
     "clarabel": None,  # extra Clarabel settings, e.g. {"max_iter": 5}
     "verbose": False,
@@ -64,10 +63,6 @@ _DEFAULTS = {
 
 #: Clarabel's own defaults, written out so a change upstream does not change our numbers
 _CLARABEL_DEFAULTS = {"max_iter": 200, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8}
-
-
-def _dispersion(u):
-    return 1.0 - 1.0 / (1.0 + u) ** 2
 
 
 class SCAProblems:
@@ -82,30 +77,22 @@ class SCAProblems:
         import cvxpy as cp
 
         self.cp = cp
-        self.scenario = scenario
-        s = scenario
+        self.scenario = s = scenario
         N = self.N = s.N
-        self.unit = s.H
-        self.centre = 0.5 * (np.asarray(s.q_start) + np.asarray(s.q_end))
-        self.w = {"b": self._to(s.bob), "e": self._to(s.eve)}
-        self.g = s.xi0 * s.p_max / s.H**2
-        self.c = dict(zip("be", dispersion_coefficients(s)))
-        self.finite = bool(self.c["b"] or self.c["e"])
+        self.sc = sc = ScaledScenario(s)
+        self.w = {"b": sc.bob, "e": sc.eve}
+        self.g = sc.gain
+        self.c = {"b": sc.c_b, "e": sc.c_e}
+        self.finite = sc.finite
         self.settings = {**_CLARABEL_DEFAULTS, **(clarabel or {})}
         self.verbose = verbose
         self.scale = (1.0 - s.eps_bob) / N
         self._build_trajectory()
         self._build_power()
 
-    # ---- units ----------------------------------------------------------------
-    def _to(self, q) -> np.ndarray:
-        return (np.asarray(q, dtype=float) - self.centre) / self.unit
-
-    def _from(self, q) -> np.ndarray:
-        return np.asarray(q) * self.unit + self.centre
-
+    # ---- units (nlpsec.scaling) -------------------------------------------------
     def _dist2(self, q_scaled: np.ndarray) -> dict:
-        return {i: np.sum((q_scaled - self.w[i]) ** 2, axis=1) + 1.0 for i in "be"}
+        return dict(zip("be", self.sc.dist2(q_scaled)))
 
     # ---- (15) P3: trajectory ----------------------------------------------------
     def _build_trajectory(self) -> None:
@@ -124,11 +111,11 @@ class SCAProblems:
             par[f"G_{i}"] = cp.Parameter((N, 2), name=f"G_{i}")  # 2 (q̂ - w_i)
             par[f"h_{i}"] = cp.Parameter(N, name=f"h_{i}")  # D̂_i - 2 (q̂ - w_i).q̂
         s = self.scenario
-        step = s.step / self.unit
+        step = self.sc.step
         cons = [
             cp.norm(Q[1:] - Q[:-1], 2, axis=1) <= step,  # (1a)
-            Q[0] == self._to(s.q_start),  # (1b)
-            Q[N - 1] == self._to(s.q_end),
+            Q[0] == self.sc.to_solver(s.q_start),  # (1b)
+            Q[N - 1] == self.sc.to_solver(s.q_end),
         ]
         for i in "be":
             # (11a) u >= g p / l as the rotated cone u l >= g p, u, l >= 0:
@@ -144,7 +131,10 @@ class SCAProblems:
         self.traj = {"problem": problem, "Q": Q, "u": u, "z": z, "par": par}
 
     def _add_dispersion(self, cons, par, u, z) -> None:
-        """(13), the linearised (8d): 2 ẑ z - 2 (1 + û)^-3 u >= V(û) - 2 (1+û)^-3 û + ẑ^2."""
+        """(13), the linearised (8d): 2 ẑ z - 2 (1 + û)^-3 u >= V(û) - 2 (1+û)^-3 û + ẑ^2.
+
+        A concave lower bound of z^2 >= V(u) (V of :func:`nlpsec.model.dispersion`,
+        eq. (6)) linearised at (û, ẑ); 2 (1 + û)^-3 is V's slope there."""
         cp, N = self.cp, self.N
         for i in "be":
             par[f"zh_{i}"] = cp.Parameter(N, nonneg=True, name=f"zhat2_{i}")  # 2 ẑ
@@ -157,7 +147,7 @@ class SCAProblems:
             b = 2.0 / (1.0 + u_hat[i]) ** 3
             par[f"zh_{i}"].value = 2.0 * z_hat[i]
             par[f"bu_{i}"].value = b
-            par[f"r_{i}"].value = _dispersion(u_hat[i]) - b * u_hat[i] + z_hat[i] ** 2
+            par[f"r_{i}"].value = dispersion(u_hat[i]) - b * u_hat[i] + z_hat[i] ** 2
 
     # ---- (18) P5: power -----------------------------------------------------------
     def _build_power(self) -> None:
@@ -178,6 +168,8 @@ class SCAProblems:
             u["b"] >= cp.multiply(par["gd_b"], p),  # (8c)
             u["e"] >= cp.multiply(par["gd_e"], p),
         ]
+        # (17): log1p(gamma_b) of nlpsec.model.rate_bracket_expr kept exactly (concave in p);
+        # -log1p(gamma_e) replaced by its tangent at û_e (an upper bound of log1p)
         rate = cp.sum(cp.log1p(cp.multiply(par["gd_b"], p))) / LN2
         rate = rate + par["const"] - cp.sum(cp.multiply(par["a_e"], u["e"]))
         if self.finite:
@@ -212,7 +204,7 @@ class SCAProblems:
         """Solve (15) for fixed power ``p`` (units of P_max) around trajectory ``q`` [m]."""
         t = self.traj
         par = t["par"]
-        qs = self._to(q)
+        qs = self.sc.to_solver(q)
         D = self._dist2(qs)
         gp = self.g * np.asarray(p, dtype=float)
         par["rgp"].value = 2.0 * np.sqrt(gp)
@@ -233,7 +225,7 @@ class SCAProblems:
         status, msg = self._solve(t["problem"])
         out = {"status": status, "message": msg, "objective": t["problem"].value}
         if t["Q"].value is not None:
-            out["q"] = self._from(t["Q"].value)
+            out["q"] = self.sc.from_solver(t["Q"].value)
             out["u"] = {i: np.maximum(t["u"][i].value, 0.0) for i in "be"}
             out["z"] = {i: np.maximum(t["z"][i].value, 0.0) if self.finite else np.zeros(self.N) for i in "be"}
         return out
@@ -242,7 +234,7 @@ class SCAProblems:
         """Solve (18) for the fixed trajectory ``q`` [m]; power in units of P_max."""
         t = self.powr
         par = t["par"]
-        D = self._dist2(self._to(q))
+        D = self._dist2(self.sc.to_solver(q))
         par["gd_b"].value = self.g / D["b"]
         par["gd_e"].value = self.g / D["e"]
         a_e = 1.0 / ((1.0 + u_hat["e"]) * LN2)
@@ -260,10 +252,10 @@ class SCAProblems:
 
     def tight_slacks(self, q, p, u=None, z=None) -> tuple[dict, dict]:
         """Slacks raised to feasibility of (8c), (8d) at design (q [m], p / P_max)."""
-        D = self._dist2(self._to(q))
+        D = self._dist2(self.sc.to_solver(q))
         gam = {i: self.g * np.asarray(p) / D[i] for i in "be"}
         u = {i: gam[i] if u is None else np.maximum(u[i], gam[i]) for i in "be"}
-        root = {i: np.sqrt(_dispersion(u[i])) for i in "be"}
+        root = {i: sqrt_dispersion(u[i]) for i in "be"}
         z = {i: root[i] if z is None else np.maximum(z[i], root[i]) for i in "be"}
         return u, z
 
@@ -306,6 +298,7 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
     """
     t0 = time.perf_counter()
     probs = SCAProblems(scenario, clarabel, verbose)
+    setup = time.perf_counter() - t0
     q = np.array(q0, dtype=float)
     p = np.clip(np.asarray(P0, dtype=float) / scenario.p_max, 0.0, 1.0)
     u, z = probs.tight_slacks(q, p)
@@ -345,6 +338,7 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
         new_value = exact_aesr(scenario, q_new, p_new * scenario.p_max)
         rec.update(aesr=new_value, time=time.perf_counter() - t0)
         history.append(rec)
+        log.debug("Algorithm 1 iteration %d: AESR %.9f", it, new_value)
         if new_value < value - 1e-7 * max(abs(value), 1e-12):
             decreases.append({"iteration": it, "from": value, "to": new_value})
         q, p, old = q_new, p_new, value
@@ -360,76 +354,64 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
         status, message = "inaccurate", message + "; the last subproblem was optimal_inaccurate"
     return {"q": q, "P": p * scenario.p_max, "aesr": value, "status": status, "message": message,
             "iterations": len(history) - 1, "history": history, "decreases": decreases,
-            "wall_time": time.perf_counter() - t0, "is_dpp": probs.is_dpp(),
+            "wall_time": time.perf_counter() - t0, "setup_time": setup, "is_dpp": probs.is_dpp(),
             "inaccurate_subproblems": n_inacc}
 
 
-def _start_task(task) -> dict:
-    scenario, q0, P0, fixed, opts = task
-    return algorithm1(scenario, q0, P0, fixed_trajectory=fixed, **opts)
+def run_start(scenario: Scenario, task, fixed: bool, options: dict) -> StartResult:
+    """Algorithm 1 from one :class:`nlpsec.multistart.StartTask`."""
+    kw = {k: options[k] for k in ("tau", "clarabel", "verbose", "rebuild")}
+    res = algorithm1(scenario, task.trajectory, task.power, fixed_trajectory=fixed,
+                     max_iter=options["sca_max_iter"], **kw)
+    return StartResult(
+        index=task.index, seed=task.seed, kind=task.kind, status=res["status"], message=res["message"],
+        aesr=res["aesr"], wall_time=res["wall_time"], iterations=res["iterations"], feasible=True,
+        setup_time=res["setup_time"], trajectory=res["q"], power=res["P"], history=tuple(res["history"]),
+        info={k: res[k] for k in ("decreases", "is_dpp", "inaccurate_subproblems")},
+    )
 
 
 def solve(
     scenario: Scenario,
     scheme_trajectory: np.ndarray | None = None,
     *,
+    scheme: str = "jtpo",
     starts: int = 1,
     seed: int = 0,
     workers: int | None = None,
     init=None,
+    callback=None,
     **options,
 ) -> Solution:
-    """Algorithm 1 (alternating (15) and (18)) from one or more starts.
+    """Algorithm 1 (alternating (15) and (18)) from one or more starts, through
+    :func:`nlpsec.multistart.solve`.
 
     Parameters
     ----------
     scheme_trajectory : array (N, 2) or None
         When given, the trajectory is fixed [m] and only (18) is iterated (POFT).
+    scheme : str
+        Recorded on the Solution.
     starts : int
         Start 0 is the paper's: the line-segment trajectory with P = P_bar in every
         slot. More starts draw from :func:`nlpsec.starts.initial_guess`.
     init : Solution or (trajectory [m], power [W]), optional
-        Replaces start 0 (must be feasible). An all-zero power is legitimate: every slot
-        then stays off (see the module docstring) and the AESR is 0.
+        An extra start (must be feasible), appended. An all-zero power is legitimate:
+        every slot then stays off (see the module docstring) and the AESR is 0.
+    callback : callable, optional
+        See :func:`nlpsec.solve`.
     **options
-        ``max_iter`` (Algorithm 1 iterations, default 200), ``tau`` (default 1e-6),
-        ``clarabel`` (dict of Clarabel settings), ``verbose``, ``rebuild``.
+        ``sca_max_iter`` (Algorithm 1 iterations, default 200), ``tau`` (default 1e-6),
+        ``clarabel`` (dict of Clarabel settings, e.g. ``{"max_iter": 5}`` interior-point
+        iterations per subproblem), ``verbose``, ``rebuild``.
     """
     opts = merge_options("sca", options, _DEFAULTS, starts)
-    if not isinstance(opts["max_iter"], int) or opts["max_iter"] < 1:
-        raise ValueError(f"max_iter must be an integer >= 1, got {opts['max_iter']!r}")
+    if isinstance(opts["sca_max_iter"], bool) or not isinstance(opts["sca_max_iter"], int) or opts["sca_max_iter"] < 1:
+        raise ValueError(f"sca_max_iter must be an integer >= 1, got {opts['sca_max_iter']!r}")
     if not opts["tau"] > 0:
         raise ValueError(f"tau must be > 0, got {opts['tau']!r}")
+    if opts["clarabel"] is not None and not isinstance(opts["clarabel"], dict):
+        raise ValueError(f"clarabel must be a dict of Clarabel settings, got {opts['clarabel']!r}")
     user = check_init(scenario, init)
-    t0 = time.perf_counter()
-    fixed = scheme_trajectory is not None
-    guesses = [initial_guess(scenario, k, seed) for k in range(starts)]
-    if user is not None:
-        guesses[0] = ("init", user[0], user[1])
-    if fixed:
-        guesses = [(kind, np.asarray(scheme_trajectory, dtype=float), P) for kind, _, P in guesses]
-    tasks = [(scenario, q, P, fixed, opts) for _, q, P in guesses]
-    results = run_tasks(_start_task, tasks, workers if starts > 1 else 1)
-    records = []
-    for k, ((kind, _, _), res) in enumerate(zip(guesses, results)):
-        if isinstance(res, TaskError):
-            res = results[k] = {"q": None, "P": None, "aesr": None, "status": "solver_error",
-                                "message": res.message, "iterations": 0, "wall_time": 0.0}
-        records.append(StartRecord(index=k, seed=seed, kind=kind, status=res["status"],
-                                   message=res["message"], aesr=res["aesr"], wall_time=res["wall_time"],
-                                   iterations=res["iterations"], feasible=res["aesr"] is not None))
-    ok = [r for r in results if r["aesr"] is not None]
-    if not ok:
-        return Solution(scenario=scenario, backend="sca", scheme="", status="solver_error",
-                        message="no start returned a point", starts=records,
-                        wall_time=time.perf_counter() - t0)
-    best = max(ok, key=lambda r: r["aesr"])
-    n_opt, hits = count_local_optima([r["aesr"] for r in ok])
-    return Solution.from_design(
-        scenario, best["q"], best["P"], status=best["status"], message=best["message"],
-        backend="sca", scheme="", wall_time=time.perf_counter() - t0, iterations=best["iterations"],
-        starts=records if starts > 1 else [], history=best["history"],
-        n_local_optima=n_opt if starts > 1 else None, best_hits=hits if starts > 1 else None,
-        info={"decreases": best["decreases"], "is_dpp": best["is_dpp"],
-              "inaccurate_subproblems": best["inaccurate_subproblems"]},
-    )
+    return multistart.solve(scenario, "sca", scheme, scheme_trajectory, starts=starts, seed=seed,
+                            workers=workers, init=user, callback=callback, options=opts)
