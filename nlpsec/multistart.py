@@ -49,11 +49,6 @@ __all__ = ["StartTask", "StartResult", "repair", "evaluate", "best_result", "mak
 
 log = logging.getLogger(__name__)
 
-#: A seen point replaces the chosen one only when better by this relative margin
-#: (solver noise of 1e-9 between equal points must not flip the choice).
-IMPROVEMENT_RTOL = 1e-9
-
-
 @dataclass(frozen=True)
 class StartTask:
     """One start: its index, seed, kind (see :data:`nlpsec.starts.START_KINDS`, or
@@ -222,7 +217,7 @@ def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None,
         best = max([best, *(r for r in refined if r.converged)], key=lambda r: r.aesr)
     seen = [r for r in (*results, *refined, _init_point(scenario, init)) if r is not None and r.aesr is not None]
     top = max(seen, key=lambda r: r.aesr, default=None)
-    if top is not None and (best is None or top.aesr > best.aesr + IMPROVEMENT_RTOL * max(best.aesr, 1e-12)):
+    if top is not None and (best is None or top.aesr > best.aesr):  # exactly: init <= returned
         if best is not None:
             log.info("kept a seen point (%s, AESR %.6g) over the chosen one (AESR %.6g)",
                      top.kind, top.aesr, best.aesr)

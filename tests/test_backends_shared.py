@@ -1,0 +1,227 @@
+"""Behaviour every backend shares through nlpsec.multistart: the init is never lost, a
+single start is recorded, the best feasible point is chosen by one rule, a Solution
+round-trips through JSON, returned powers are >= 0 exactly, and a callback can stop
+the run. Each test runs against every backend in BACKENDS."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import nlpsec
+from nlpsec import BACKENDS, Scenario, Solution, StartResult, solve
+from nlpsec import multistart
+from nlpsec.backends import get_backend
+from nlpsec.starts import initial_guess
+
+from conftest import assert_valid_solution
+
+# Small runs: the behaviour, not the optimum, is under test.
+FAST = {"nlp": {"polish": 0}, "sca": {"sca_max_iter": 30}}
+
+# Issue 10 (a): both backends found AESR 0 here, yet flying to the reachable point
+# nearest Bob (0-based slot 41) and sending P_max there alone is feasible with 0.000715.
+FAR_BOB = Scenario.paper(T=87, L=100, bob=(-122.3, 256.3), eve=(284.6, -487.2),
+                         q_start=(-162.7, -392.2), q_end=(262.0, -311.7))
+# Issue 10 (b), from NOTES.md: the SCA's design powers 10 slots of which 6 have a positive
+# rate; the NLP from it (maximising the bracket without [.]^+) switched every slot off.
+GEOMETRY_9 = Scenario.paper(T=60, L=400, bob=(464.24, -242.89), eve=(379.54, -55.63))
+
+
+def _single_slot_design(s: Scenario, k: int = 41, hover=(-64.30, -2.14)):
+    """Straight to ``hover`` [m] by slot ``k``, straight on to q_end; P_max in slot k only."""
+    qs, qe, p = np.array(s.q_start), np.array(s.q_end), np.array(hover)
+    n = np.arange(s.N)[:, None]
+    q = np.where(n <= k, qs + (p - qs) * n / k, p + (qe - p) * (n - k) / (s.N - 1 - k))
+    P = np.zeros(s.N)
+    P[k] = s.p_max
+    return q, P
+
+
+def _assert_power_nonnegative(sol):
+    assert sol.power is not None
+    assert np.all(sol.power >= 0.0), sol.power.min()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_issue10_single_slot_init_is_never_lost(backend):
+    q, P = _single_slot_design(FAR_BOB)
+    assert nlpsec.check_feasible(FAR_BOB, q, P).ok
+    value = nlpsec.aesr(FAR_BOB, q, P)
+    assert value == pytest.approx(0.000715, abs=1e-6)
+    sol = solve(FAR_BOB, backend=backend, init=(q, P), starts=1, workers=1)
+    assert_valid_solution(sol)
+    _assert_power_nonnegative(sol)
+    assert sol.aesr >= value
+    assert [r.kind for r in sol.starts] == ["line-segment", "init"]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
+    from nlpsec.backends.sca import algorithm1
+
+    _, q0, P0 = initial_guess(GEOMETRY_9, 0, 0)
+    raw = algorithm1(GEOMETRY_9, q0, P0)  # the SCA's own point, before any repair
+    rates = nlpsec.secrecy_rates(GEOMETRY_9, raw["q"], raw["P"], clip=False)
+    powered = raw["P"] > 1e-6 * GEOMETRY_9.p_max
+    assert powered.sum() > (powered & (rates > 0)).sum() > 0  # some powered slots are negative
+    sol = solve(GEOMETRY_9, backend=backend, init=(raw["q"], raw["P"]), starts=1, workers=1)
+    assert_valid_solution(sol)
+    _assert_power_nonnegative(sol)
+    assert sol.aesr >= raw["aesr"] > 0.02
+
+
+def test_repair_switches_off_negative_slots_and_keeps_the_aesr():
+    q, P = _single_slot_design(FAR_BOB)
+    P = np.full(FAR_BOB.N, FAR_BOB.p_avg)
+    P[0] = -1e-9  # within check_feasible's tolerance, not >= 0
+    bracket = nlpsec.secrecy_rates(FAR_BOB, q, np.maximum(P, 0.0), clip=False)
+    fixed = multistart.repair(FAR_BOB, q, P)
+    assert np.all(fixed >= 0.0)
+    assert np.all(fixed[bracket < 0] == 0.0) and np.array_equal(fixed[bracket > 0], P[bracket > 0])
+    assert nlpsec.aesr(FAR_BOB, q, fixed) == pytest.approx(nlpsec.aesr(FAR_BOB, q, np.maximum(P, 0)), abs=1e-15)
+    assert nlpsec.check_feasible(FAR_BOB, q, fixed).ok
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("T", [42.0, 60.0])
+def test_init_never_lost_on_the_paper_geometry(backend, T):
+    # at T = 60 s the SCA from the NLP's best design once ended 7e-10 below it (Clarabel's
+    # tolerance): the init itself must then be returned, not the slightly worse point
+    s = Scenario.paper(T=T)
+    other = "sca" if backend == "nlp" else "nlp"
+    init = solve(s, backend=other, starts=4, workers=1)
+    sol = solve(s, backend=backend, init=init, starts=1, workers=1, **FAST[backend])
+    assert_valid_solution(sol)
+    assert sol.aesr >= init.aesr
+    assert sol.starts[-1].kind == "init"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_single_start_is_recorded(backend, paper42):
+    sol = solve(paper42, backend=backend, starts=1, workers=1, **FAST[backend])
+    assert len(sol.starts) == 1
+    rec = sol.starts[0]
+    assert isinstance(rec, StartResult) and rec.index == 0 and rec.kind == "line-segment"
+    assert rec.aesr == sol.aesr and rec.status == sol.status
+    assert (sol.n_local_optima, sol.best_hits) == (1, 1)
+
+
+# ---- the choice of the best point, on injected start results ---------------------------
+def _fake_run_start(plan):
+    """A backend's run_start that returns, for start k, the task's own trajectory with
+    ``plan[k] = (status, power scale or None for no point)``."""
+
+    def run_start(scenario, task, fixed, options):
+        status, scale = plan[task.index]
+        point = {} if scale is None else {"trajectory": task.trajectory,
+                                          "power": np.full(scenario.N, scale * scenario.p_avg)}
+        return StartResult(index=task.index, seed=task.seed, kind=task.kind, status=status,
+                           message=f"fake {status}", aesr=None, wall_time=0.0, **point)
+
+    return run_start
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("plan, expected", [
+    # a converged point wins over failures without a point
+    ([("max_iter", None), ("optimal", 0.5), ("solver_error", None)], 1),
+    # nothing converged: the best feasible point
+    ([("max_iter", 0.5), ("max_iter", 1.0), ("solver_error", None)], 1),
+    # of two converged points the better; a worse non-converged one does not count
+    ([("optimal", 0.5), ("inaccurate", 1.0), ("max_iter", 0.25)], 1),
+    # a better point that did not converge is still a feasible point seen: kept
+    ([("optimal", 0.5), ("max_iter", 1.0)], 1),
+])
+def test_best_feasible_choice(backend, plan, expected, paper42, monkeypatch):
+    module = get_backend(backend)
+    monkeypatch.setattr(module, "run_start", _fake_run_start(plan))
+    low = nlpsec.aesr(paper42, initial_guess(paper42, 0, 0)[1], np.full(paper42.N, 0.5 * paper42.p_avg))
+    high = nlpsec.aesr(paper42, initial_guess(paper42, 0, 0)[1], np.full(paper42.N, paper42.p_avg))
+    assert high > low > 0  # the plan's power scales order the points
+    sol = solve(paper42, backend=backend, scheme="poft", starts=len(plan), workers=1, **FAST[backend])
+    assert_valid_solution(sol)
+    assert sol.status == plan[expected][0]
+    assert sol.aesr == nlpsec.aesr(paper42, sol.trajectory, multistart.repair(
+        paper42, sol.trajectory, np.full(paper42.N, plan[expected][1] * paper42.p_avg)))
+    assert [r.status for r in sol.starts] == [p[0] for p in plan]
+
+
+def test_best_result_rule():
+    def rec(status, value):
+        return StartResult(index=0, seed=0, kind="x", status=status, message="", aesr=value, wall_time=0.0)
+
+    assert multistart.best_result([rec("max_iter", 0.9), rec("optimal", 0.5)]).aesr == 0.5
+    assert multistart.best_result([rec("max_iter", 0.9), rec("max_iter", 0.5)]).aesr == 0.9
+    assert multistart.best_result([rec("solver_error", None)]) is None
+
+
+def test_all_starts_failing_without_a_point_is_a_status(paper42, monkeypatch):
+    module = get_backend("sca")
+    monkeypatch.setattr(module, "run_start", _fake_run_start([("solver_error", None)] * 2))
+    sol = solve(paper42, backend="sca", starts=2, workers=1)
+    assert sol.aesr is None and sol.status == "solver_error" and "no start" in sol.message
+    assert len(sol.starts) == 2
+
+
+# ---- results: immutable, JSON, P >= 0 ------------------------------------------------------
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("L", [400.0, float("inf")])
+def test_json_round_trip(backend, L, paper42):
+    s = paper42.replace(L=L)
+    sol = solve(s, backend=backend, starts=2, workers=1, **FAST[backend])
+    back = Solution.from_json(sol.to_json())
+    np.testing.assert_array_equal(back.trajectory, sol.trajectory)
+    np.testing.assert_array_equal(back.power, sol.power)
+    np.testing.assert_array_equal(back.rates, sol.rates)
+    assert back.aesr == sol.aesr and back.scenario == sol.scenario
+    assert (back.status, back.backend, back.scheme, back.stats) == (sol.status, sol.backend, sol.scheme, sol.stats)
+    assert back.starts == sol.starts and back.upper_bound is None and back.certified_gap is None
+    assert_valid_solution(back)
+    _assert_power_nonnegative(sol)
+
+
+def test_json_with_a_wrong_aesr_is_rejected(paper42):
+    sol = solve(paper42, backend="nlp", starts=1, workers=1, polish=0)
+    bad = sol.to_json().replace(repr(sol.aesr), repr(sol.aesr + 0.1), 1)
+    with pytest.raises(ValueError, match="aesr in the file"):
+        Solution.from_json(bad)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_solution_is_frozen_and_complete(backend, paper42):
+    sol = solve(paper42, backend=backend, scheme="ftp-inf", starts=1, workers=1, **FAST[backend])
+    assert (sol.backend, sol.scheme) == (backend, "ftp-inf")
+    assert sol.scenario == paper42 and sol.info["design_aesr_inf"] > sol.aesr
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sol.aesr = 1.0
+    assert sol.stats.iterations == sol.iterations and sol.stats.setup_time >= 0.0
+    _assert_power_nonnegative(sol)
+
+
+# ---- callback --------------------------------------------------------------------------------
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_callback_sees_every_start(backend, paper42):
+    seen = []
+    sol = solve(paper42, backend=backend, starts=3, workers=1, callback=seen.append, **FAST[backend])
+    assert [r.index for r in seen] == [0, 1, 2]
+    assert all(isinstance(r, StartResult) and r.trajectory is not None for r in seen)
+    assert tuple(seen) == sol.starts
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("workers", [1, 2])
+def test_callback_stops_the_run(backend, workers, paper42):
+    seen = []
+
+    def stop_after_first(result):
+        seen.append(result.index)
+        return True
+
+    sol = solve(paper42, backend=backend, starts=4, workers=workers, callback=stop_after_first,
+                **FAST[backend])
+    assert seen == [0]
+    assert len(sol.starts) == 1
+    assert "stopped by the callback" in sol.message
+    assert_valid_solution(sol)
+    assert sol.aesr == sol.starts[0].aesr
