@@ -225,3 +225,16 @@ def test_callback_stops_the_run(backend, workers, paper42):
     assert "stopped by the callback" in sol.message
     assert_valid_solution(sol)
     assert sol.aesr == sol.starts[0].aesr
+
+
+@pytest.mark.parametrize("backend, old, fix", [("nlp", "max_iter", "ipopt="), ("sca", "max_iter", "sca_max_iter=")])
+def test_renamed_options_name_the_fix(backend, old, fix, paper42):
+    with pytest.raises(ValueError, match=f"unknown options for backend '{backend}'.*use {fix}"):
+        solve(paper42, backend=backend, **{old: 5})
+
+
+def test_ipopt_options_reach_ipopt(paper42):
+    sol = solve(paper42, starts=1, workers=1, polish=0, ipopt={"max_iter": 2})
+    assert sol.starts[0].status == "max_iter" and sol.starts[0].iterations == 2
+    with pytest.raises(ValueError, match="ipopt must be a dict"):
+        solve(paper42, ipopt=5)

@@ -1,9 +1,13 @@
 """Solver backends, registered by name.
 
 Each backend is a module with a function
-``solve(scenario, scheme_trajectory=None, *, starts, seed, workers, init, **options)
--> Solution`` that maximises the AESR of problem (7) for ``scenario``; when
-``scheme_trajectory`` is given, the trajectory is fixed and only the power is optimised.
+``solve(scenario, scheme_trajectory=None, *, scheme, starts, seed, workers, init, callback,
+**options) -> Solution`` that maximises the AESR of problem (7) for ``scenario`` and
+returns a complete Solution; when ``scheme_trajectory`` is given, the trajectory is fixed
+and only the power is optimised. The multi-start, the init and the choice of the best point
+are :func:`nlpsec.multistart.solve`'s: a backend's ``solve`` checks its options and hands
+over, and the backend provides ``run_start`` (one start) and optionally ``refine`` (see
+:mod:`nlpsec.multistart`).
 Modules are imported on first use, so CasADi and CVXPY load only with their backend.
 A new backend adds one line to :data:`BACKENDS`.
 """

@@ -11,11 +11,22 @@ from ..solution import Solution
 __all__ = ["check_init", "merge_options"]
 
 
+#: Option names that say what they count, by backend: an old or ambiguous name -> the fix.
+RENAMED = {
+    "nlp": {"max_iter": "ipopt={'max_iter': ...} (Ipopt iterations per solve)",
+            "tol": "ipopt={'tol': ...}"},
+    "sca": {"max_iter": "sca_max_iter=... (Algorithm 1 iterations); Clarabel's own: clarabel={'max_iter': ...}"},
+}
+
+
 def merge_options(backend: str, options: dict, defaults: dict, starts) -> dict:
-    """``defaults`` updated by ``options``; unknown names and a bad ``starts`` are errors."""
+    """``defaults`` updated by ``options``; unknown names and a bad ``starts`` are errors
+    (a renamed option's error names the new spelling)."""
     unknown = set(options) - set(defaults)
     if unknown:
-        raise ValueError(f"unknown options for backend {backend!r}: {sorted(unknown)}; valid: {sorted(defaults)}")
+        hints = [f"for {k!r} use {RENAMED[backend][k]}" for k in sorted(unknown) if k in RENAMED.get(backend, {})]
+        raise ValueError(f"unknown options for backend {backend!r}: {sorted(unknown)}; valid: {sorted(defaults)}"
+                         + ("; " + "; ".join(hints) if hints else ""))
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
     return {**defaults, **options}

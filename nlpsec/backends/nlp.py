@@ -333,6 +333,8 @@ def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptS
                 continue
             cand = max(cands, key=lambda r: r.aesr)
             if cand.aesr > best.aesr * (1.0 + 1e-9):
+                log.debug("local search from start %d: slots %s off, AESR %.6f -> %.6f",
+                          start.index, [int(e) for e in ends], best.aesr, cand.aesr)
                 best = cand
                 moves += 1
                 improved = True

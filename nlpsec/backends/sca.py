@@ -35,7 +35,6 @@ initial power is accepted and simply returns the zero design.
 from __future__ import annotations
 
 import logging
-import math
 import time
 import warnings
 
@@ -122,6 +121,9 @@ class SCAProblems:
             # |(2 sqrt(g p), u - l)| <= u + l
             cons.append(cp.SOC(u[i] + l[i], cp.vstack([par["rgp"], u[i] - l[i]]), axis=0))
             cons.append(l[i] <= par[f"h_{i}"] + cp.sum(cp.multiply(par[f"G_{i}"], Q), axis=1))  # (12)
+        # (14): the log1p(gamma_b) of nlpsec.model.rate_bracket_expr bounded below by its
+        # tangent in |q - w_b|^2 (log1p(g p / D) is convex in D), -log1p(gamma_e) bounded
+        # below through u_e >= gamma_e and the tangent of log1p at û_e
         rate = par["const"] - cp.sum(cp.multiply(par["k_b"], cp.sum(cp.square(Q - self.w["b"]), axis=1)))
         rate = rate - cp.sum(cp.multiply(par["a_e"], u["e"]))
         if self.finite:
