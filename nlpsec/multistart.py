@@ -32,6 +32,7 @@ results of each batch of ``workers`` starts are collected); returning True stops
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import dataclass, replace
 from typing import Callable
@@ -40,7 +41,7 @@ import numpy as np
 
 from .backends import get_backend
 from .model import check_feasible, aesr as exact_aesr, secrecy_rates
-from .parallel import TaskError, default_workers, run_tasks
+from .parallel import TaskError, run_tasks
 from .scenario import Scenario
 from .solution import Solution, SolverStats, StartResult, count_local_optima
 from .starts import initial_guess
@@ -139,15 +140,16 @@ def run_all(fn: Callable, tasks: list, workers: int | None) -> list:
     return out
 
 
-def _batches(jobs: list, workers: int, callback) -> list[list]:
+def _batches(jobs: list, workers: int | None, callback) -> list[list]:
     """Jobs in-process one at a time, on the pool all at once, or in batches of
-    ``workers`` when a callback may stop the run."""
+    ``workers`` (CPU count if None) when a callback may stop the run."""
     if workers == 1 or len(jobs) <= 1:
         return [[j] for j in jobs]
-    return [jobs[i:i + workers] for i in range(0, len(jobs), workers)] if callback else [jobs]
+    size = workers or os.cpu_count() or 1
+    return [jobs[i:i + size] for i in range(0, len(jobs), size)] if callback else [jobs]
 
 
-def _run_batch(batch: list, workers: int) -> list[StartResult]:
+def _run_batch(batch: list, workers: int | None) -> list[StartResult]:
     if workers == 1 or len(batch) == 1:
         return [_run_job(j) for j in batch]
     return run_all(_run_job, batch, workers)
@@ -166,6 +168,16 @@ def _init_point(scenario: Scenario, init) -> StartResult | None:
                         message="the init point itself: no solver point was better",
                         aesr=None, wall_time=0.0, trajectory=init[0], power=init[1])
     return evaluate(scenario, point)
+
+
+def _check_run_arguments(seed, workers, callback) -> None:
+    """ValueErrors, before any solver runs, for the arguments every backend shares."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise ValueError(f"workers must be an integer >= 1 or None (CPU count), got {workers!r}")
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be callable (StartResult -> bool) or None, got {callback!r}")
 
 
 def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None, *, starts: int,
@@ -188,16 +200,16 @@ def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None,
     options : dict
         The backend's options, passed to ``run_start`` and ``refine``.
     """
+    _check_run_arguments(seed, workers, callback)
     t0 = time.perf_counter()
     module = get_backend(backend)
     fixed = scheme_trajectory is not None
     tasks = make_tasks(scenario, starts, seed, init, scheme_trajectory)
-    n_workers = default_workers() if workers is None else int(workers)
     jobs = [_Job(backend, scenario, t, fixed, options) for t in tasks]
     results: list[StartResult] = []
     stopped = None
-    for batch in _batches(jobs, n_workers, callback):
-        for r in _run_batch(batch, n_workers):
+    for batch in _batches(jobs, workers, callback):
+        for r in _run_batch(batch, workers):
             r = evaluate(scenario, r)
             results.append(r)
             _log_start(r)

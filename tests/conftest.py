@@ -13,12 +13,13 @@ REFERENCE = json.loads((pathlib.Path(__file__).parent / "reference_values.json")
 
 
 def assert_valid_solution(sol, tol=1e-6):
-    """The independent check every returned solution must pass: feasible for (7), and
-    its reported AESR equal to the exact model's value on its own point."""
+    """The independent check every returned solution must pass: feasible for (7), P >= 0
+    exactly, and its reported AESR equal to the exact model's value on its own point."""
     assert sol.aesr is not None, f"no feasible point: {sol.status}: {sol.message}"
     report = check_feasible(sol.scenario, sol.trajectory, sol.power, tol=tol)
     assert report.ok, str(report)
     assert sol.aesr == aesr(sol.scenario, sol.trajectory, sol.power)
+    assert np.all(sol.power >= 0.0), "returned power must be >= 0 exactly"
     assert np.isfinite(sol.aesr)
 
 

@@ -238,3 +238,13 @@ def test_ipopt_options_reach_ipopt(paper42):
     assert sol.starts[0].status == "max_iter" and sol.starts[0].iterations == 2
     with pytest.raises(ValueError, match="ipopt must be a dict"):
         solve(paper42, ipopt=5)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("name, value", [("seed", -1), ("seed", 1.5), ("workers", 0), ("workers", True),
+                                         ("callback", 3)])
+def test_shared_arguments_are_checked_before_any_solve(backend, name, value, paper42, monkeypatch):
+    module = get_backend(backend)
+    monkeypatch.setattr(module, "run_start", lambda *a: pytest.fail("a solver ran"))
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        solve(paper42, backend=backend, **{name: value})
