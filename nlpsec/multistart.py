@@ -170,6 +170,31 @@ def _init_point(scenario: Scenario, init) -> StartResult | None:
     return evaluate(scenario, point)
 
 
+def _run_starts(scenario: Scenario, jobs: list, workers, callback) -> tuple[list[StartResult], int | None]:
+    """(every start's evaluated result in task order, the index at which the callback
+    stopped the run or None)."""
+    results: list[StartResult] = []
+    for batch in _batches(jobs, workers, callback):
+        for r in _run_batch(batch, workers):
+            r = evaluate(scenario, r)
+            results.append(r)
+            _log_start(r)
+            if callback is not None and callback(r):
+                return results, r.index
+    return results, None
+
+
+def _never_below_a_seen_point(best: StartResult | None, seen) -> StartResult | None:
+    """``best``, or the feasible point of ``seen`` with a higher AESR (compared exactly,
+    so the init's AESR <= the returned one with no margin)."""
+    top = max((r for r in seen if r is not None and r.aesr is not None), key=lambda r: r.aesr, default=None)
+    if top is None or (best is not None and top.aesr <= best.aesr):
+        return best
+    if best is not None:
+        log.info("kept a seen point (%s, AESR %.6g) over the chosen one (AESR %.6g)", top.kind, top.aesr, best.aesr)
+    return top
+
+
 def _check_run_arguments(seed, workers, callback) -> None:
     """ValueErrors, before any solver runs, for the arguments every backend shares."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -206,18 +231,7 @@ def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None,
     fixed = scheme_trajectory is not None
     tasks = make_tasks(scenario, starts, seed, init, scheme_trajectory)
     jobs = [_Job(backend, scenario, t, fixed, options) for t in tasks]
-    results: list[StartResult] = []
-    stopped = None
-    for batch in _batches(jobs, workers, callback):
-        for r in _run_batch(batch, workers):
-            r = evaluate(scenario, r)
-            results.append(r)
-            _log_start(r)
-            if callback is not None and callback(r):
-                stopped = r.index
-                break
-        if stopped is not None:
-            break
+    results, stopped = _run_starts(scenario, jobs, workers, callback)
     best = best_result(results)
     info: dict = {}
     refined: list[StartResult] = []
@@ -227,16 +241,11 @@ def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None,
         refined = [evaluate(scenario, r) for r in refined]
         info.update(extra)
         best = max([best, *(r for r in refined if r.converged)], key=lambda r: r.aesr)
-    seen = [r for r in (*results, *refined, _init_point(scenario, init)) if r is not None and r.aesr is not None]
-    top = max(seen, key=lambda r: r.aesr, default=None)
-    if top is not None and (best is None or top.aesr > best.aesr):  # exactly: init <= returned
-        if best is not None:
-            log.info("kept a seen point (%s, AESR %.6g) over the chosen one (AESR %.6g)",
-                     top.kind, top.aesr, best.aesr)
-        best = top
+    best = _never_below_a_seen_point(best, [*results, *refined, _init_point(scenario, init)])
     wall = time.perf_counter() - t0
-    stats = SolverStats(setup_time=sum(r.setup_time for r in results),
-                        solve_time=sum(r.wall_time - r.setup_time for r in results),
+    ran = [*results, *refined]
+    stats = SolverStats(setup_time=sum(r.setup_time for r in ran),
+                        solve_time=sum(r.wall_time - r.setup_time for r in ran),
                         iterations=0 if best is None else best.iterations)
     common = dict(backend=backend, scheme=scheme, starts=tuple(results), wall_time=wall, stats=stats)
     if best is None:

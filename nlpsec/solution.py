@@ -35,9 +35,10 @@ LOCAL_OPTIMUM_RTOL = 1e-6
 class SolverStats:
     """Time and iterations of a solve (CVXPY's ``solver_stats`` split).
 
-    ``setup_time`` [s]: building solvers (CasADi ``nlpsol``, CVXPY problems) over all
-    starts; ``solve_time`` [s]: the rest of the wall time; ``iterations``: of the start
-    whose point is returned (Ipopt iterations for ``nlp``, Algorithm 1 iterations for
+    ``setup_time`` [s]: building solvers (CasADi ``nlpsol``, CVXPY problems), summed over
+    the starts and refinements; ``solve_time`` [s]: their solving time, summed (worker
+    time: on a pool the sums may exceed ``Solution.wall_time``); ``iterations``: of the
+    start whose point is returned (Ipopt iterations for ``nlp``, Algorithm 1 iterations for
     ``sca``).
     """
 

@@ -312,7 +312,7 @@ def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptS
     The result keeps the start's index, with kind ``"polish:<kind>"`` and the counts in
     ``info``.
     """
-    start = best
+    start, t0 = best, time.perf_counter()
     moves = solves = 0
     while True:
         active = np.flatnonzero(best.power > 1e-6 * scenario.p_max)
@@ -342,6 +342,7 @@ def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptS
         if not improved:
             break
     return replace(best, index=start.index, seed=start.seed, kind=f"polish:{start.kind}",
+                   wall_time=time.perf_counter() - t0, setup_time=0.0,
                    info={"polish_moves": moves, "polish_solves": solves})
 
 
