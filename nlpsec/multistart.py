@@ -22,8 +22,8 @@ The driver (:func:`solve`) owns everything else, the same way for every backend:
    seen (every start's final point, every refined point, the ``init`` itself): if one
    of those is better than the choice of step 3, it is returned instead.
 
-In-process when ``workers == 1`` or there is one start, else on
-:func:`nlpsec.parallel.run_tasks`. ``callback(result)`` receives each
+In-process when ``workers == 1`` or ``starts == 1`` (the init, if any, then runs in
+this process too), else on :func:`nlpsec.parallel.run_tasks`. ``callback(result)`` receives each
 :class:`~nlpsec.solution.StartResult` as it finishes (on the pool: in task order, as the
 results of each batch of ``workers`` starts are collected); returning True stops the run
 (the remaining starts are skipped, no refinement, the best so far is returned).
@@ -226,6 +226,8 @@ def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None,
         The backend's options, passed to ``run_start`` and ``refine``.
     """
     _check_run_arguments(seed, workers, callback)
+    if starts <= 1:  # one start (and the init): no pool to start up for it
+        workers = 1
     t0 = time.perf_counter()
     module = get_backend(backend)
     fixed = scheme_trajectory is not None
