@@ -248,3 +248,18 @@ def test_shared_arguments_are_checked_before_any_solve(backend, name, value, pap
     monkeypatch.setattr(module, "run_start", lambda *a: pytest.fail("a solver ran"))
     with pytest.raises(ValueError, match=f"^{name} must be"):
         solve(paper42, backend=backend, **{name: value})
+
+
+def _only_in_the_parent(x):
+    import multiprocessing
+
+    if multiprocessing.parent_process() is not None:
+        raise RuntimeError("injected worker failure")
+    return 10 * x
+
+
+def test_a_task_the_pool_cannot_run_is_run_in_process(caplog):
+    # a failure of the pool is our machinery's, never a solver status: the task runs again here
+    with caplog.at_level("WARNING", logger="nlpsec.multistart"):
+        assert multistart.run_all(_only_in_the_parent, [1, 2, 3], workers=2) == [10, 20, 30]
+    assert "did not run on the worker pool" in caplog.text and "injected" in caplog.text
