@@ -53,13 +53,16 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class StartTask:
     """One start: its index, seed, kind (see :data:`nlpsec.starts.START_KINDS`, or
-    ``"init"``) and initial point (trajectory [m], power [W])."""
+    ``"init"``) and initial point (trajectory [m], power [W]); ``near_solution``: the
+    point is presumably close to a local optimum (the user's init), which a backend may
+    use to warm-start (the NLP starts Ipopt's barrier small)."""
 
     index: int
     seed: int
     kind: str
     trajectory: np.ndarray
     power: np.ndarray
+    near_solution: bool = False
 
 
 @dataclass(frozen=True)
@@ -117,7 +120,7 @@ def make_tasks(scenario: Scenario, starts: int, seed: int, init, scheme_trajecto
     if scheme_trajectory is not None:
         q = np.asarray(scheme_trajectory, dtype=float)
         guesses = [(kind, q, P) for kind, _, P in guesses]
-    return [StartTask(k, seed, kind, q, P) for k, (kind, q, P) in enumerate(guesses)]
+    return [StartTask(k, seed, kind, q, P, near_solution=kind == "init") for k, (kind, q, P) in enumerate(guesses)]
 
 
 def _run_job(job: _Job) -> StartResult:

@@ -54,6 +54,9 @@ def test_issue10_single_slot_init_is_never_lost(backend):
     _assert_power_nonnegative(sol)
     assert sol.aesr >= value
     assert [r.kind for r in sol.starts] == ["line-segment", "init"]
+    # and not only by returning the init: the init's own start converges above it (the
+    # NLP warm-starts it; from Ipopt's default barrier it went to 0)
+    assert sol.starts[1].converged and sol.starts[1].aesr > value
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -69,6 +72,7 @@ def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
     assert_valid_solution(sol)
     _assert_power_nonnegative(sol)
     assert sol.aesr >= raw["aesr"] > 0.02
+    assert sol.starts[1].converged and sol.starts[1].aesr >= raw["aesr"]
 
 
 def test_repair_switches_off_negative_slots_and_keeps_the_aesr():

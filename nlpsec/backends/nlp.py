@@ -279,10 +279,19 @@ def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_t
 # one start, and the local search that refines the best ones
 # ----------------------------------------------------------------------------------
 def run_start(scenario: Scenario, task, fixed: bool, options: dict) -> StartResult:
-    """Ipopt from one :class:`nlpsec.multistart.StartTask` (coarse-to-fine for large N)."""
+    """Ipopt from one :class:`nlpsec.multistart.StartTask` (coarse-to-fine for large N).
+
+    A task ``near_solution`` (the user's init) is solved on N slots with the warm barrier
+    (``mu_init`` = 1e-5): from the default 0.1, Ipopt first pushes every s = 0 slot into
+    the interior and then, maximising the bracket of (4) without [.]^+, can switch every
+    slot off (issue 10: a single-slot design worth AESR 0.000715 went to 0; warm, it
+    rises to 0.00101).
+    """
     settings = IpoptSettings.of(options["ipopt"], options["verbose"])
     coarse = options["coarse"]
-    if coarse and not fixed and scenario.N > 2 * coarse:
+    if task.near_solution:
+        res = _ipopt(scenario, task.trajectory, task.power, settings, fix_trajectory=fixed, warm=True)
+    elif coarse and not fixed and scenario.N > 2 * coarse:
         res = _ipopt_coarse_to_fine(scenario, task.trajectory, task.power, settings, coarse)
     else:
         res = _ipopt(scenario, task.trajectory, task.power, settings, fix_trajectory=fixed)
