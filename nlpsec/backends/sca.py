@@ -29,7 +29,8 @@ linearisation point is feasible for (8) as SCA needs.
 A slot with zero power stays off: at û = ẑ = 0, (13) reads 0 >= 2 (u - 0), i.e.
 u <= 0, so u = 0 and then (8c) forces p = 0 (in (18)) for the rest of Algorithm 1. The
 default initial power is therefore P_bar in every slot (strictly positive); an all-zero
-initial power is accepted and simply returns the zero design.
+initial power is accepted: that start returns the zero design (an init is a start of its
+own, :mod:`nlpsec.multistart`, so the paper's start 0 still runs).
 """
 
 from __future__ import annotations
