@@ -88,6 +88,8 @@ class StartResult:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.compare}
 
 
+_START_FIELDS = frozenset(f.name for f in fields(StartResult))
+
 #: The earlier name of :class:`StartResult`.
 StartRecord = StartResult
 
@@ -108,7 +110,7 @@ def count_local_optima(values, rtol: float = LOCAL_OPTIMUM_RTOL) -> tuple[int, i
     return len(clusters), len(clusters[0])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays inside: compare fields (see tests), not objects
 class Solution:
     """A design (trajectory, power) with its exact AESR and how it was found.
 
@@ -269,12 +271,15 @@ class Solution:
         that differs from the model's value is a ``ValueError``."""
         d = json.loads(text)
         scenario = Scenario.from_dict(d["scenario"])
+        # fields added after the first files were written default to "not recorded"
         common = dict(
-            backend=d["backend"], scheme=d["scheme"], message=d["message"], wall_time=d["wall_time"],
-            iterations=d["iterations"], stats=SolverStats(**d["stats"]),
-            n_local_optima=d["n_local_optima"], best_hits=d["best_hits"],
-            starts=tuple(StartResult(**r) for r in d["starts"]), history=tuple(d["history"]),
-            upper_bound=d["upper_bound"], certified_gap=d["certified_gap"], info=d["info"],
+            backend=d["backend"], scheme=d["scheme"], message=d.get("message", ""),
+            wall_time=d.get("wall_time", 0.0), iterations=d.get("iterations", 0),
+            stats=SolverStats(**d.get("stats", {})),
+            n_local_optima=d.get("n_local_optima"), best_hits=d.get("best_hits"),
+            starts=tuple(StartResult(**{k: v for k, v in r.items() if k in _START_FIELDS}) for r in d.get("starts", [])),
+            history=tuple(d.get("history", [])), upper_bound=d.get("upper_bound"),
+            certified_gap=d.get("certified_gap"), info=d.get("info", {}),
         )
         if d["trajectory"] is None:
             feas = d["feasibility"]

@@ -267,3 +267,16 @@ def test_a_task_the_pool_cannot_run_is_run_in_process(caplog):
     with caplog.at_level("WARNING", logger="nlpsec.multistart"):
         assert multistart.run_all(_only_in_the_parent, [1, 2, 3], workers=2) == [10, 20, 30]
     assert "did not run on the worker pool" in caplog.text and "injected" in caplog.text
+
+
+def test_json_written_before_the_new_fields_still_loads(paper42):
+    import json
+
+    sol = solve(paper42, backend="nlp", starts=1, workers=1, polish=0)
+    old = sol.to_dict()
+    for key in ("stats", "upper_bound", "certified_gap"):
+        del old[key]
+    for rec in old["starts"]:
+        del rec["setup_time"]
+    back = Solution.from_json(json.dumps(old))
+    assert back.aesr == sol.aesr and back.upper_bound is None and back.stats.iterations == 0
