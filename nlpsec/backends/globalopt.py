@@ -162,10 +162,12 @@ def solve(
     scenario: Scenario,
     scheme_trajectory: np.ndarray | None = None,
     *,
+    scheme: str = "jtpo",
     starts: int = 32,
     seed: int = 0,
     workers: int | None = None,
     init=None,
+    callback=None,
     **options,
 ) -> Solution:
     """The best design found for (7) with a certified upper bound on the optimum.
@@ -175,8 +177,11 @@ def solve(
     scenario : Scenario
     scheme_trajectory : None
         Only the joint problem (scheme ``jtpo``) is supported.
-    starts, seed, workers :
-        The NLP backend's multi-start (its ``starts``, ``seed`` and ``workers``).
+    scheme : str
+        Must be ``"jtpo"``.
+    starts, seed, workers, callback :
+        The NLP backend's multi-start (its ``starts``, ``seed``, ``workers``; ``callback``
+        receives each of its starts' records and may stop the multi-start).
     init : Solution or (trajectory [m], power [W]), optional
         A feasible design; the result is never worse than it.
     **options
@@ -199,8 +204,8 @@ def solve(
     from .. import upper_bound                    # the package facade, imported late
     from ..chain import ChainRelaxation
 
-    if scheme_trajectory is not None:
-        raise ValueError("backend 'global' solves the joint problem only (scheme 'jtpo')")
+    if scheme_trajectory is not None or scheme != "jtpo":
+        raise ValueError(f"backend 'global' certifies the joint problem only: scheme must be 'jtpo', got {scheme!r}")
     opts = merge_options("global", options, _DEFAULTS, starts)
     tol, atol, limit = opts["tol"], opts["atol"], opts["time_limit"]
     for name, value in (("tol", tol), ("atol", atol)):
@@ -246,7 +251,7 @@ def solve(
 
     nlp_sol = None
     if not closed():
-        nlp_sol = _solve_nlp(scenario, starts=starts, seed=seed, workers=workers, init=init)
+        nlp_sol = _solve_nlp(scenario, starts=starts, seed=seed, workers=workers, init=init, callback=callback)
         consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
         log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
     if not closed() and opts["sca"]:
@@ -315,7 +320,7 @@ def solve(
     sol = Solution.from_design(
         scenario, q, P, status=status, message=message, backend="global", scheme="jtpo",
         wall_time=time.perf_counter() - t0,
-        starts=list(base.starts) if base is not None else [],
+        starts=tuple(base.starts) if base is not None else (),
         n_local_optima=base.n_local_optima if base is not None else None,
         best_hits=base.best_hits if base is not None else None,
         info={"bound_status": bound.status, "first_bound": bound.value, "lam": bound.lam,
