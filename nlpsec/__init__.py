@@ -5,16 +5,22 @@ Units everywhere: metres, seconds, watts (see :mod:`nlpsec.scenario`).
 
 from __future__ import annotations
 
+import inspect
+import logging
 import math
 import time
-
 
 from . import trajectories
 from .backends import BACKENDS, get_backend
 from .bound import Bound, upper_bound
 from .model import aesr, check_feasible, secrecy_rates
 from .scenario import InfeasibleScenarioError, Scenario
+from .parallel import auto_workers
 from .solution import SOLUTION_PRESENT, STATUSES, Solution
+
+# a library logs, it does not print: without this, Python's last-resort handler would
+# write the package's warnings to stderr; applications configure handlers themselves
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = [
     "Scenario", "InfeasibleScenarioError", "Solution", "STATUSES", "SOLUTION_PRESENT",
@@ -55,7 +61,13 @@ def solve(
     seed : int
         Seed of the random starts.
     workers : int, optional
-        Worker processes (default: CPU count).
+        Worker processes for the starts. None (default): in this process when
+        ``starts * N < nlpsec.parallel.IN_PROCESS_BELOW`` (2048; e.g. up to 34 starts at
+        N = 60) or there is one start, else one process per CPU
+        (:func:`nlpsec.parallel.auto_workers`). 1: always in this process. k >= 2:
+        always a pool of k processes. The result does not depend on ``workers``; pools
+        work from scripts without a main guard, stdin, ``python -c``, the REPL and
+        Jupyter (:mod:`nlpsec.parallel`).
     init : Solution or (trajectory [m], power [W]), optional
         A feasible initial point; for ``poft`` only its power is used.
     **options
@@ -72,6 +84,10 @@ def solve(
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are {list(SCHEMES)}")
     module = get_backend(backend)
+    if workers is None:
+        n_starts = starts if starts is not None else inspect.signature(module.solve).parameters["starts"].default
+        if isinstance(n_starts, int) and not isinstance(n_starts, bool):  # else the backend says what is wrong
+            workers = auto_workers(n_starts, scenario.N)
     kwargs = dict(seed=seed, workers=workers, init=init, **options)
     if starts is not None:
         kwargs["starts"] = starts

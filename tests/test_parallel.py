@@ -1,0 +1,152 @@
+"""The worker pool from every entry point, and its three kinds of failure kept apart."""
+
+import os
+import subprocess
+import sys
+import textwrap
+import warnings
+
+import pytest
+
+import nlpsec
+from nlpsec import Scenario, parallel
+from nlpsec.parallel import TaskError, run_tasks
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# the README's API example as a user writes it: no main guard. starts=8 with workers=2
+# forces the pool (an explicit workers >= 2 always uses one); the last line proves it.
+SCRIPT = textwrap.dedent("""\
+    import nlpsec
+    from nlpsec import Scenario
+
+    s = Scenario.paper(T=60.0, L=400)
+    best = nlpsec.solve(s, backend="nlp", starts=8, workers=2)
+    print("AESR", repr(best.aesr), best.status)
+    print("POOL", len(nlpsec.parallel._POOL.workers))
+""")
+
+
+def _env():
+    return {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
+
+
+def _check(proc, expected):
+    assert proc.returncode == 0, proc.stderr
+    lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines())
+    assert lines["AESR"] == f"{expected!r} optimal"
+    assert int(lines["POOL"]) == 2  # the solve ran on two workers
+    assert "Traceback" not in proc.stderr and "Error" not in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def in_process_aesr():
+    return nlpsec.solve(Scenario.paper(T=60.0, L=400), backend="nlp", starts=8, workers=1).aesr
+
+
+def test_script_without_main_guard(tmp_path, in_process_aesr):
+    path = tmp_path / "example.py"
+    path.write_text(SCRIPT)
+    proc = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, env=_env(),
+                          cwd=tmp_path, timeout=300)
+    _check(proc, in_process_aesr)
+
+
+def test_script_on_stdin(tmp_path, in_process_aesr):
+    proc = subprocess.run([sys.executable, "-"], input=SCRIPT, capture_output=True, text=True,
+                          env=_env(), cwd=tmp_path, timeout=300)
+    _check(proc, in_process_aesr)
+
+
+def test_python_c(tmp_path, in_process_aesr):
+    proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                          env=_env(), cwd=tmp_path, timeout=300)
+    _check(proc, in_process_aesr)
+
+
+# ---- failures: a task's, a worker's, the pool's ------------------------------------
+def _raise(x):
+    if x == 2:
+        raise ValueError("boom")
+    return x * 10
+
+
+def _die(x):
+    if x == 1:
+        os._exit(3)
+    return x
+
+
+def test_a_task_exception_is_that_task_result():
+    out = run_tasks(_raise, range(5), workers=2)
+    assert [r for i, r in enumerate(out) if i != 2] == [0, 10, 30, 40]  # task order kept
+    assert isinstance(out[2], TaskError) and out[2].message == "ValueError: boom"
+
+
+def test_a_dead_worker_fails_its_task_only():
+    out = run_tasks(_die, range(4), workers=2)
+    assert isinstance(out[1], TaskError) and "died" in out[1].message and "exit code 3" in out[1].message
+    assert [out[0], out[2], out[3]] == [0, 2, 3]  # the worker was replaced, the rest ran
+    assert run_tasks(_raise, [1, 3], workers=2) == [10, 30]
+
+
+def test_a_pool_that_cannot_start_warns_and_runs_here(monkeypatch):
+    parallel.shutdown()
+    monkeypatch.setattr(parallel.sys, "executable", "/bin/false")  # every worker dies at once
+    with pytest.warns(RuntimeWarning, match="worker pool failed.*in this process"):
+        out = run_tasks(_raise, range(4), workers=2)
+    assert out[:2] == [0, 10] and isinstance(out[2], TaskError) and out[3] == 30
+
+
+def test_pool_failure_is_not_a_solver_status(monkeypatch, paper42):
+    parallel.shutdown()
+    monkeypatch.setattr(parallel.sys, "executable", "/nonexistent/python")
+    with pytest.warns(RuntimeWarning, match="cannot start a worker process"):
+        sol = nlpsec.solve(paper42, starts=3, workers=2, polish=0)
+    assert sol.status == "optimal" and sol.aesr > 0.8
+
+
+def test_fn_from_main_runs_here_with_a_warning():
+    def local(x):
+        return x + 1
+
+    local.__module__ = "__main__"
+    with pytest.warns(RuntimeWarning, match="defined in __main__"):
+        assert run_tasks(local, [1, 2], workers=2) == [2, 3]
+
+
+def test_small_jobs_need_no_pool():
+    assert parallel.auto_workers(8, 60) == 1           # 480 slot-starts
+    assert parallel.auto_workers(1, 6000) == 1         # one start
+    assert parallel.auto_workers(64, 60) == parallel.default_workers()
+
+
+def test_bad_workers():
+    with pytest.raises(ValueError, match="workers must be an integer >= 1"):
+        run_tasks(_raise, [1, 2], workers=0)
+
+
+def test_worker_logs_reach_the_parent(caplog):
+    import logging
+
+    with caplog.at_level(logging.DEBUG, logger=__name__):
+        run_tasks(_log, [1, 2], workers=2)
+    assert {r.getMessage() for r in caplog.records if r.name == __name__} >= {"task 1", "task 2"}
+    with caplog.at_level(logging.WARNING, logger=__name__):
+        caplog.clear()
+        run_tasks(_log, [1, 2], workers=2)
+    assert not [r for r in caplog.records if r.name == __name__]
+
+
+def _log(x):
+    import logging
+
+    logging.getLogger(__name__).debug("task %d", x)
+    return x
+
+
+def test_library_prints_nothing_by_default():
+    code = ("import nlpsec, logging; logging.getLogger('nlpsec.backends.nlp').warning('x'); "
+            "s = nlpsec.Scenario.paper(T=42.0); nlpsec.solve(s, starts=2, workers=2, polish=0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=300)
+    assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == "", proc.stderr
