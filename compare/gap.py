@@ -8,8 +8,14 @@ model's value, eq. (4) with [.]^+, times (1 - eps), on a design that passed
 (:func:`nlpsec.upper_bound`) and, per row, ``certified_gap = (bound - AESR) / bound``
 in %: no design can beat the bound, so that is a distance from the global optimum.
 
-Writes ``gap.csv``, ``gap.json`` (with provenance) and ``gap.md`` into ``--out`` as each
-case finishes (atomically: temporary file, then rename), and the figures at the end.
+Writes ``gap.csv``, ``gap.json`` (with provenance) and ``gap.md`` as each case finishes
+(atomically: temporary file, then rename), and the figures at the end, into ``--out``;
+by default ``results/`` for the default study and ``results/quick/`` for ``--quick`` or
+any other selection, so the committed default study is never overwritten by a smaller one.
+
+Progress: a bar on stderr when stderr is a terminal, else one log line per finished case
+on stderr; ``-v`` adds the package's DEBUG log. SIGINT (Ctrl-C) and SIGTERM stop the
+workers, keep the cases already written, and exit 130 and 143.
 """
 
 from __future__ import annotations
@@ -23,9 +29,11 @@ import logging
 import math
 import os
 import platform
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -34,8 +42,9 @@ import numpy as np
 import nlpsec
 from nlpsec import SCHEMES, Scenario, solve
 from nlpsec.backends import BACKENDS
-from nlpsec.cli import OneLineParser, parse_blocklength
-from nlpsec.parallel import _context, default_workers
+from nlpsec.cli import (HelpFormatter, OneLineParser, configure_logging, nonneg_int, parse_blocklength,
+                        positive_float, positive_int)
+from nlpsec.parallel import TaskError, iter_tasks
 
 log = logging.getLogger("compare.gap")
 
@@ -44,6 +53,10 @@ DEFAULT_L = (100.0, 400.0, 1000.0)
 QUICK_T = (42.0, 60.0)
 QUICK_L = (400.0,)
 QUICK_STARTS = 8
+DEFAULT_STARTS = 32
+DEFAULT_BACKENDS = ("nlp", "sca")
+DEFAULT_OUT = Path("results")
+QUICK_OUT = DEFAULT_OUT / "quick"
 
 CSV_COLUMNS = [
     "T", "L", "scheme", "backend", "aesr", "gap_pct", "upper_bound", "certified_gap", "status", "message", "iterations",
@@ -55,48 +68,34 @@ CSV_COLUMNS = [
 GEOMETRY_BOX = (-400.0, 600.0, -400.0, 400.0)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m compare.gap", description=__doc__.split("\n\n")[0],
-                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--T", type=_positive_float, nargs="+", default=None,
-                   help=f"flight periods [s] (default {' '.join(f'{t:g}' for t in DEFAULT_T)})")
+    p = OneLineParser(prog="python -m compare.gap", description=__doc__.split("\n\n")[0].replace("``", ""),
+                      formatter_class=HelpFormatter)
+    p.add_argument("--T", type=positive_float, nargs="+", default=None,
+                   help=f"flight periods [s] (default: {' '.join(f'{t:g}' for t in DEFAULT_T)})")
     p.add_argument("--L", type=parse_blocklength, nargs="+", default=None,
-                   help="blocklengths, 'inf' allowed (default 100 400 1000)")
-    p.add_argument("--schemes", nargs="+", choices=SCHEMES, default=list(SCHEMES), help="schemes")
-    p.add_argument("--backends", nargs="+", choices=sorted(BACKENDS), default=["nlp", "sca"], help="backends")
-    p.add_argument("--starts", type=_positive_int, default=32, help="NLP multi-start count per solve")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random starts and geometries")
-    p.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default: CPUs)")
-    p.add_argument("--out", default="results", help="output directory")
+                   help="blocklengths, 'inf' allowed (default: 100 400 1000)")
+    p.add_argument("--schemes", nargs="+", choices=SCHEMES, default=list(SCHEMES),
+                   help=f"schemes (default: {' '.join(SCHEMES)})")
+    p.add_argument("--backends", nargs="+", choices=sorted(BACKENDS), default=list(DEFAULT_BACKENDS),
+                   help=f"backends (default: {' '.join(DEFAULT_BACKENDS)})")
+    p.add_argument("--starts", type=positive_int, default=DEFAULT_STARTS, help="NLP multi-start count per solve")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts and geometries")
+    p.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: CPUs)")
+    p.add_argument("--out", default=None,
+                   help=f"output directory (default: {DEFAULT_OUT}/ for the default study, "
+                        f"{QUICK_OUT}/ for --quick or any other selection)")
     p.add_argument("--quick", action="store_true",
                    help=f"small study: T 42 60, L 400, {QUICK_STARTS} starts (under a minute)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                    help="run the cases on this Dask cluster (needs: pip install .[dask])")
-    p.add_argument("--geometries", type=int, default=0, metavar="K",
+    p.add_argument("--geometries", type=nonneg_int, default=0, metavar="K",
                    help="add a Monte Carlo study of K random Bob/Eve placements (jtpo, T 60, L 400)")
     p.add_argument("--no-bound", action="store_true",
                    help="skip the certified upper bound (nlpsec.upper_bound) per case")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="log progress on stderr (DEBUG for the nlpsec and compare loggers)")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
 
@@ -371,15 +370,35 @@ def _json_default(obj):
 # ----------------------------------------------------------------------------------
 # executors
 # ----------------------------------------------------------------------------------
-def make_executor(args):
-    """A ``concurrent.futures`` executor: local processes, or a Dask cluster's."""
-    if args.scheduler:
-        from distributed import Client  # main() checked that it is installed
+def completed_cases(args, tasks: list[dict]):
+    """Each case's record as it finishes: on local worker processes
+    (:func:`nlpsec.parallel.iter_tasks`, which never re-imports ``__main__`` and kills its
+    workers when the iteration is interrupted), or on a Dask cluster. A case whose
+    worker failed is logged and skipped; the others go on."""
+    if not args.scheduler:
+        for i, res in iter_tasks(run_case, tasks, args.workers):
+            if isinstance(res, TaskError):
+                log.warning("case %s failed: %s", tasks[i]["key"], res.message)
+            else:
+                yield res
+        return
+    from distributed import Client  # main() checked that it is installed
 
-        client = Client(args.scheduler, timeout="10s")
-        return client.get_executor(), client
-    workers = args.workers or default_workers()
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=_context()), None
+    client = Client(args.scheduler, timeout="10s")
+    executor = client.get_executor()
+    futures = []
+    try:
+        futures = [executor.submit(run_case, t) for t in tasks]
+        for fut in cf.as_completed(futures):
+            try:
+                yield fut.result()
+            except Exception as exc:  # a worker died: its case is lost, the rest go on
+                log.warning("a case failed: %s", exc)
+    finally:
+        for f in futures:
+            f.cancel()
+        executor.shutdown(wait=False)  # Dask's executor has no cancel_futures
+        client.close()
 
 
 def random_geometries(k: int, seed: int) -> list[Scenario]:
@@ -397,35 +416,52 @@ def random_geometries(k: int, seed: int) -> list[Scenario]:
     return out
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread like ``KeyboardInterrupt`` for SIGINT."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def output_dir(args, Ts, Ls) -> Path:
+    """``--out``, else ``results/`` for the default study and ``results/quick/`` otherwise."""
+    if args.out is not None:
+        return Path(args.out)
+    default = (not args.quick and tuple(Ts) == DEFAULT_T and tuple(Ls) == DEFAULT_L
+               and list(args.schemes) == list(SCHEMES) and list(args.backends) == list(DEFAULT_BACKENDS)
+               and args.starts == DEFAULT_STARTS and args.seed == 0 and args.geometries == 0
+               and not args.no_bound)
+    return DEFAULT_OUT if default else QUICK_OUT
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    configure_logging(args.verbose, app="compare")
     if args.quick:
         Ts, Ls = args.T or QUICK_T, args.L or QUICK_L
         if "--starts" not in (argv if argv is not None else sys.argv[1:]):
             args.starts = QUICK_STARTS
     else:
         Ts, Ls = args.T or DEFAULT_T, args.L or DEFAULT_L
-    if args.geometries < 0:
-        parser.error(f"--geometries must be >= 0, got {args.geometries}")
     if args.scheduler:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            parser.error("--scheduler needs dask.distributed: pip install '.[dask]'")
-    out = Path(args.out)
+            parser.error("argument --scheduler: needs dask.distributed: pip install '.[dask]'")
+    out = output_dir(args, Ts, Ls)
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
-        parser.error(f"--out {out}: cannot write there ({exc.strerror or exc})")
+        parser.error(f"argument --out: cannot write to {out} ({exc.strerror or exc})")
     try:
         scenarios = [Scenario.paper(T=T, L=L) for T in Ts for L in Ls]
     except ValueError as exc:
-        parser.error(str(exc))
+        parser.error(f"argument --T: {exc}")
     geos = random_geometries(args.geometries, args.seed)
 
     tasks = [{"key": ("case", i), "scenario": s.to_dict(), "schemes": args.schemes, "backends": args.backends,
@@ -433,38 +469,32 @@ def main(argv=None) -> int:
     tasks += [{"key": ("geometry", j), "scenario": g.to_dict(), "schemes": ["jtpo"], "backends": args.backends,
                "starts": args.starts, "seed": args.seed, "bound": not args.no_bound} for j, g in enumerate(geos)]
     meta = provenance(args, [s.to_dict() for s in scenarios])
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    try:
+        return run_study(args, out, tasks, len(scenarios), meta)
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def run_study(args, out: Path, tasks: list[dict], n_cases: int, meta: dict) -> int:
+    """Run the cases, writing the results as each finishes; the exit status."""
     cases: list[dict] = []
     geo_cases: list[dict] = []
-    interrupted = False
     t0 = time.perf_counter()
-    executor, client = make_executor(args)
-    bar = _progress(len(tasks))
     try:
-        futures = [executor.submit(run_case, t) for t in tasks]
-        for fut in cf.as_completed(futures):
-            try:
-                case = fut.result()
-            except Exception as exc:  # a worker died: its case is lost, the rest go on
-                log.warning("a case failed: %s", exc)
+        with _progress(len(tasks)) as bar:
+            for case in completed_cases(args, tasks):
+                (geo_cases if case["key"][0] == "geometry" else cases).append(case)
+                write_results(out, args, cases, geo_cases, meta)
                 bar.update(1)
-                continue
-            (geo_cases if case["key"][0] == "geometry" else cases).append(case)
-            write_results(out, args, cases, geo_cases, meta)
-            bar.update(1)
-    except KeyboardInterrupt:
-        interrupted = True
-        for f in futures:
-            f.cancel()
-    finally:
-        bar.close()
-        if client is not None:  # Dask's executor has no cancel_futures
-            executor.shutdown(wait=not interrupted)
-            client.close()
-        else:
-            executor.shutdown(wait=not interrupted, cancel_futures=True)
-    if interrupted:
-        print(f"interrupted: {len(cases)} of {len(scenarios)} cases finished and written to {out}/", file=sys.stderr)
-        return 130
+                if not bar.shown:
+                    log.info("%s (%d/%d)", case_line(case), len(cases) + len(geo_cases), len(tasks))
+    except (KeyboardInterrupt, Terminated) as exc:
+        what, code = ("terminated", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
+        print(f"{what}: {len(cases)} of {n_cases} cases finished and written to {out}/", file=sys.stderr)
+        return code
     write_results(out, args, cases, geo_cases, meta)
     head, rows = summary_rows(cases, args.schemes, args.backends)
     print(aligned_table(head, rows))
@@ -484,20 +514,59 @@ def main(argv=None) -> int:
     return 0
 
 
+def case_line(case: dict) -> str:
+    """One line for a finished case: its scenario, each row's AESR, the bound."""
+    s = case["scenario"]
+    where = f"T = {s['T']:g} s, L = {_fmt_L(float(s['L']))}"
+    if case["key"][0] == "geometry":
+        where = f"geometry {case['key'][1]}: bob ({s['bob'][0]:.1f}, {s['bob'][1]:.1f}), " + where
+    rows = ", ".join(f"{r['scheme']} {r['backend']} " + ("-" if r["aesr"] is None else f"{r['aesr']:.5f}")
+                     for r in case["rows"])
+    bound = (case.get("bound") or {}).get("value")
+    return f"{where}: {rows}" + ("" if bound is None else f"; bound {bound:.5f}")
+
+
 class _NoBar:
+    shown = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
     def update(self, n):
         pass
 
-    def close(self):
-        pass
+
+class _Bar:
+    """tqdm on stderr, with log records written above it instead of through it."""
+
+    shown = True
+
+    def __init__(self, total: int) -> None:
+        self.total = total
+
+    def __enter__(self):
+        from tqdm import tqdm
+        from tqdm.contrib.logging import logging_redirect_tqdm
+
+        self._redirect = logging_redirect_tqdm()
+        self._redirect.__enter__()
+        self._bar = tqdm(total=self.total, unit="case", desc="cases", file=sys.stderr)
+        return self
+
+    def __exit__(self, *exc):
+        self._bar.close()
+        self._redirect.__exit__(*exc)
+        return False
+
+    def update(self, n):
+        self._bar.update(n)
 
 
 def _progress(total: int):
-    if not sys.stdout.isatty():
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="case", desc="cases")
+    return _Bar(total) if sys.stderr.isatty() else _NoBar()
 
 
 def _entry() -> int:
@@ -507,6 +576,9 @@ def _entry() -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except Exception as exc:
         if debug:
             raise

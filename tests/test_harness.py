@@ -73,7 +73,7 @@ def test_a_failing_bound_is_a_status(monkeypatch):
     (["--T", "abc"], "--T: must be a positive number"),
     (["--L", "0"], "--L: must be a positive number or 'inf'"),
     (["--schemes", "joint"], "invalid choice: 'joint'"),
-    (["--starts", "0"], "--starts: must be a positive integer"),
+    (["--starts", "0"], "--starts: must be an integer >= 1"),
     (["--T", "5"], "200 m apart"),
     (["--frobnicate"], "unrecognized arguments"),
 ])
