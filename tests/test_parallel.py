@@ -14,17 +14,18 @@ from nlpsec.parallel import TaskError, run_tasks
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# the README's API example as a user writes it: no main guard. starts=8 with workers=2
-# forces the pool (an explicit workers >= 2 always uses one); the last line proves it.
-SCRIPT = textwrap.dedent("""\
-    import nlpsec
-    from nlpsec import Scenario
+def _readme_example() -> str:
+    """The README's API example (the first Python block of its API section), as a user
+    saves it: no main guard. starts=32 becomes starts=8, workers=2 for speed; an
+    explicit workers >= 2 always uses the pool, and the last line proves it did."""
+    text = open(os.path.join(ROOT, "README.md")).read()
+    block = text.split("## API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    assert 'nlpsec.solve(s, backend="nlp", starts=32)' in block and "__main__" not in block
+    block = block.replace("starts=32)", "starts=8, workers=2)")
+    return block + 'print("AESR", repr(best.aesr), best.status)\nprint("POOL", len(nlpsec.parallel._POOL.workers))\n'
 
-    s = Scenario.paper(T=60.0, L=400)
-    best = nlpsec.solve(s, backend="nlp", starts=8, workers=2)
-    print("AESR", repr(best.aesr), best.status)
-    print("POOL", len(nlpsec.parallel._POOL.workers))
-""")
+
+SCRIPT = _readme_example()
 
 
 def _env():
@@ -33,7 +34,7 @@ def _env():
 
 def _check(proc, expected):
     assert proc.returncode == 0, proc.stderr
-    lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines())
+    lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines() if line.startswith(("AESR ", "POOL ")))
     assert lines["AESR"] == f"{expected!r} optimal"
     assert int(lines["POOL"]) == 2  # the solve ran on two workers
     assert "Traceback" not in proc.stderr and "Error" not in proc.stderr
