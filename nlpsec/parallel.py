@@ -17,9 +17,8 @@ importable module (a function defined in ``__main__`` runs in this process, with
 warning).
 
 Why processes, and why this is safe with the solvers: Ipopt's MUMPS (CasADi) is not
-thread-safe, and CasADi does not release the GIL, so the work is split across
-processes, one task at a time per worker; each worker is single-threaded for the
-solvers and keeps its own caches (one ``nlpsol`` per problem shape, see
+thread-safe, so the work is split across processes, one task at a time per worker; each
+worker is single-threaded for the solvers and keeps its own caches (one ``nlpsol`` per problem shape, see
 :mod:`nlpsec.backends.nlp`; CVXPY/Clarabel problems are built per task). Nothing is
 inherited from the parent but the file descriptors of its pipes: no solver object, no
 thread, no lock. The only other thread in a worker is a watchdog that blocks on a
@@ -29,10 +28,12 @@ solver.
 Lifetime: the pool is started on first use and kept (workers keep their solver caches,
 and start-up, about 1 s to import CasADi, is paid once). A worker exits when its task
 pipe closes (at the parent's exit, :func:`shutdown`), when its lifeline closes (the
-parent died, even by SIGKILL; it exits as soon as its current solver call returns to
-Python), and on SIGTERM. Workers ignore SIGINT: Ctrl-C reaches the parent, whose
-``KeyboardInterrupt`` kills the workers (:func:`shutdown` with ``kill=True``) before it
-propagates, so the next call starts a fresh pool.
+parent died, even by SIGKILL: the watchdog exits as soon as it holds the interpreter
+lock; measured 0.06 s after a SIGKILL of a parent whose workers were in Ipopt), and on
+SIGTERM. Workers ignore SIGINT: Ctrl-C reaches the parent, whose
+``KeyboardInterrupt`` kills the workers (SIGTERM, then SIGKILL after 2 s) before it
+propagates, so the next call starts a fresh pool. Any other exception raised in the
+parent while it waits (``compare.gap`` turns SIGTERM into one) does the same.
 
 Failures, three kinds, kept apart:
 
