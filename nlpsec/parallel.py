@@ -76,9 +76,11 @@ __all__ = ["TaskError", "PoolError", "default_workers", "auto_workers", "run_tas
 log = logging.getLogger(__name__)
 
 #: :func:`auto_workers` runs a job in this process when starts x slots is below this.
-#: Measured on the paper scenario (N = 60): 32 starts take about 1.5 s in one process,
-#: while a 2-worker pool costs about 1 s to start (importing CasADi) and builds its
-#: solvers once more per worker; at 2048 slot-starts and above the pool wins.
+#: Measured on the paper scenario (N = 60, 2 shared cores, load 4 to 5, so rough): in a
+#: fresh process 32 starts took 2.2 s in-process against 7.5 s with a new 2-worker pool
+#: (each worker imports CasADi, about 1 s alone, and builds its own solvers); with the
+#: pool already started, 2.8 to 3.2 s against 4.1 s. A pool pays off for bigger jobs or
+#: repeated calls; below about 34 starts at N = 60 it does not.
 IN_PROCESS_BELOW = 2048
 
 # a worker that does not report ready in this time counts as a pool failure [s]
