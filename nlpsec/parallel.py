@@ -229,10 +229,11 @@ def _worker_main(task_fd: int, result_fd: int, lifeline_fd: int) -> None:
                 reply = (task_id, True, fn(arg))
             except Exception as exc:
                 reply = (task_id, False, _last_line(exc))
-        try:
-            _send(result_fd, ("done", *reply))
+        try:  # the value is pickled on its own, so that the parent can fail on it alone
+            data = pickle.dumps(reply[2], protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:  # e.g. an unpicklable result
-            _send(result_fd, ("done", task_id, False, f"cannot send the result: {_last_line(exc)}"))
+            reply, data = (task_id, False), pickle.dumps(f"cannot send the result: {_last_line(exc)}")
+        _send(result_fd, ("done", reply[0], reply[1], data))
 
 
 _BOOT = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); "
@@ -296,7 +297,7 @@ class _Pool:
     def _start(self) -> _Worker:
         try:
             w = _Worker()
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # ValueError: no pass_fds (not POSIX)
             raise PoolError(f"cannot start a worker process: {exc}") from exc
         self.workers.append(w)
         log.debug("worker %d started", w.proc.pid)
@@ -362,9 +363,13 @@ class _Pool:
                     elif kind == "log":
                         _emit(msg[1])
                     elif kind == "done":
-                        _, i, ok, value = msg
+                        _, i, ok, data = msg
                         w.task = None
                         finished += 1
+                        try:
+                            value = pickle.loads(data)
+                        except Exception as exc:
+                            ok, value = False, f"cannot load the result in the parent: {_last_line(exc)}"
                         yield i, (value if ok else TaskError(value))
         except BaseException:
             # interrupted (Ctrl-C, SIGTERM turned into an exception, the caller stopped

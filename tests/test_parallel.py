@@ -3,8 +3,6 @@
 import os
 import subprocess
 import sys
-import textwrap
-import warnings
 
 import pytest
 
@@ -151,3 +149,18 @@ def test_library_prints_nothing_by_default():
             "s = nlpsec.Scenario.paper(T=42.0); nlpsec.solve(s, starts=2, workers=2, polish=0)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=300)
     assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == "", proc.stderr
+
+
+class _Unpicklable:
+    def __reduce__(self):
+        raise TypeError("no pickling")
+
+
+def _bad_result(x):
+    return _Unpicklable() if x == 1 else x
+
+
+def test_an_unpicklable_result_is_that_task_error():
+    out = run_tasks(_bad_result, range(3), workers=2)
+    assert out[0] == 0 and out[2] == 2
+    assert isinstance(out[1], TaskError) and "cannot send the result" in out[1].message
