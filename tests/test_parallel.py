@@ -63,6 +63,20 @@ def test_python_c(tmp_path, in_process_aesr):
     _check(proc, in_process_aesr)
 
 
+def test_repl(tmp_path):
+    # python -i reading stdin is the interactive interpreter: __main__ has no file
+    code = ("import nlpsec\n"
+            "b = nlpsec.solve(nlpsec.Scenario.paper(T=42.0), starts=4, workers=2, polish=0)\n"
+            "print('AESR', repr(b.aesr), b.status); print('POOL', len(nlpsec.parallel._POOL.workers))\n")
+    proc = subprocess.run([sys.executable, "-i"], input=code, capture_output=True, text=True, env=_env(),
+                          cwd=tmp_path, timeout=300)
+    in_process = nlpsec.solve(Scenario.paper(T=42.0), starts=4, workers=1, polish=0).aesr
+    assert proc.returncode == 0, proc.stderr
+    lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines() if line.startswith(("AESR ", "POOL ")))
+    assert lines == {"AESR": f"{in_process!r} optimal", "POOL": "2"}
+    assert "Traceback" not in proc.stderr
+
+
 # ---- failures: a task's, a worker's, the pool's ------------------------------------
 def _raise(x):
     if x == 2:
