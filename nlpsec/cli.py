@@ -107,20 +107,30 @@ def finite_float(text: str) -> float:
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is when a record arrives (not when the handler
+    was made), so a replaced stderr (pytest's capture, a redirect) is followed."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stderr
+        super().emit(record)
+
+
 def configure_logging(verbose: bool, app: str | None = None) -> None:
     """One stderr handler on the root logger: WARNING and up, plus ``app`` (e.g.
     ``"compare"``) at INFO; ``verbose``: DEBUG for ``nlpsec`` and ``app``. Calling it
-    again replaces the handler (``main`` may run more than once in a process)."""
+    again replaces the handler (``main`` may run more than once in a process), and
+    without ``verbose`` the ``nlpsec`` logger is left to inherit the root's level."""
     root = logging.getLogger()
     for h in [h for h in root.handlers if getattr(h, "_nlpsec_cli", False)]:
         root.removeHandler(h)
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _StderrHandler(sys.stderr)
     handler.setFormatter(logging.Formatter(_FORMAT, datefmt="%H:%M:%S"))
     handler._nlpsec_cli = True
     root.addHandler(handler)
     if root.level == logging.NOTSET or root.level > logging.WARNING:
         root.setLevel(logging.WARNING)
-    logging.getLogger("nlpsec").setLevel(logging.DEBUG if verbose else logging.WARNING)
+    logging.getLogger("nlpsec").setLevel(logging.DEBUG if verbose else logging.NOTSET)
     if app:
         logging.getLogger(app).setLevel(logging.DEBUG if verbose else logging.INFO)
 

@@ -212,6 +212,7 @@ def test_verbose_logs_the_package(capsys):
     assert cli_main(["solve", "--backend", "sca", "--T", "20", "--q-start", "0", "50", "--q-end", "0", "-50"]) == 0
     logging.getLogger("nlpsec.test").debug("hidden")
     assert "hidden" not in capsys.readouterr().err
+    assert logging.getLogger("nlpsec").level == logging.NOTSET  # left as found for other tests
 
 
 # ---- output directory -----------------------------------------------------------------
