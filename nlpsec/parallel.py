@@ -287,7 +287,7 @@ class _Worker:
 
 
 class _Pool:
-    """Up to ``size`` workers; one task in flight per worker."""
+    """Worker processes, started as calls need them; one task in flight per worker."""
 
     def __init__(self) -> None:
         self.pid = os.getpid()
@@ -311,6 +311,10 @@ class _Pool:
         startup_failures = 0
         finished = 0
         try:
+            for w in [w for w in self.workers if w.proc.poll() is not None]:  # died while idle
+                log.debug("worker %d had exited (%s)", w.proc.pid, w.describe_exit())
+                w.close_pipes()
+                self.workers.remove(w)
             while len(self.workers) < n:
                 self._start()
             workers = self.workers[:n]

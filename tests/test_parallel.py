@@ -178,3 +178,13 @@ def test_an_unpicklable_result_is_that_task_error():
     out = run_tasks(_bad_result, range(3), workers=2)
     assert out[0] == 0 and out[2] == 2
     assert isinstance(out[1], TaskError) and "cannot send the result" in out[1].message
+
+
+def test_a_worker_that_died_while_idle_is_replaced_not_blamed():
+    import signal
+
+    assert run_tasks(_raise, [1, 3], workers=2) == [10, 30]
+    for w in parallel._POOL.workers:
+        w.proc.send_signal(signal.SIGKILL)
+        w.proc.wait()
+    assert run_tasks(_raise, [1, 3], workers=2) == [10, 30]
