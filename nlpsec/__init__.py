@@ -5,6 +5,8 @@ Units everywhere: metres, seconds, watts (see :mod:`nlpsec.scenario`).
 
 from __future__ import annotations
 
+import inspect
+import logging
 import math
 
 from . import trajectories
@@ -12,7 +14,12 @@ from .backends import BACKENDS, get_backend
 from .bound import Bound, upper_bound
 from .model import aesr, check_feasible, secrecy_rates
 from .scenario import InfeasibleScenarioError, Scenario
+from .parallel import auto_workers
 from .solution import SOLUTION_PRESENT, STATUSES, Solution, SolverStats, StartResult
+
+# a library logs, it does not print: without this, Python's last-resort handler would
+# write the package's warnings to stderr; applications configure handlers themselves
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = [
     "Scenario", "InfeasibleScenarioError", "Solution", "StartResult", "SolverStats", "STATUSES", "SOLUTION_PRESENT",
@@ -54,7 +61,13 @@ def solve(
     seed : int
         Seed of the random starts.
     workers : int, optional
-        Worker processes (default: CPU count).
+        Worker processes for the starts. None (default): in this process when
+        ``starts * N < nlpsec.parallel.IN_PROCESS_BELOW`` (2048; e.g. up to 34 starts at
+        N = 60) or there is one start, else one process per CPU
+        (:func:`nlpsec.parallel.auto_workers`). 1: always in this process. k >= 2:
+        always a pool of k processes. The result does not depend on ``workers``; pools
+        work from scripts without a main guard, stdin, ``python -c``, the REPL and
+        Jupyter (:mod:`nlpsec.parallel`).
     init : Solution or (trajectory [m], power [W]), optional
         A feasible initial point, run as a start of its own; for ``poft`` only its power
         is used. The returned AESR is never below the init's (nor below any feasible
@@ -80,6 +93,10 @@ def solve(
     module = get_backend(backend)
     if backend == "global" and scheme != "jtpo":
         raise ValueError(f"backend 'global' certifies the joint problem only: scheme must be 'jtpo', got {scheme!r}")
+    if workers is None:
+        n_starts = starts if starts is not None else inspect.signature(module.solve).parameters["starts"].default
+        if isinstance(n_starts, int) and not isinstance(n_starts, bool):  # else the backend says what is wrong
+            workers = auto_workers(n_starts, scenario.N)
     kwargs = dict(seed=seed, workers=workers, init=init, callback=callback, scheme=scheme, **options)
     if starts is not None:
         kwargs["starts"] = starts
