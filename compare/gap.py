@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-bound", action="store_true",
                    help="skip the certified upper bound (nlpsec.upper_bound) per case")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--replot", metavar="DIR", default=None,
+                   help="solve nothing: redraw every figure and against_paper.md from DIR/gap.json, into DIR")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
 
@@ -397,10 +399,40 @@ def random_geometries(k: int, seed: int) -> list[Scenario]:
     return out
 
 
+def render(out: Path, doc: dict, figures_too: bool = True) -> None:
+    """Figures (``compare.figures``) and the report against the paper (``compare.report``)
+    of one study, ``doc`` in the form of gap.json, written into ``out``."""
+    from . import report
+
+    cases, geo_cases = doc.get("cases", []), doc.get("geometries", [])
+    for c in cases + geo_cases:
+        add_gaps(c)
+    if figures_too:
+        from . import figures
+
+        made, skipped = figures.make_all(out, cases, geo_cases)
+        print(f"figures: {', '.join(made)}")
+        if skipped:
+            print(f"figures not drawn: {'; '.join(skipped)}")
+    print(f"report against the paper: {report.write(out, doc)}")
+
+
+def replot(parser, directory: str) -> int:
+    src = Path(directory) / "gap.json"
+    try:
+        doc = json.loads(src.read_text())
+    except (OSError, ValueError) as exc:
+        parser.error(f"--replot {directory}: cannot read {src} ({exc})")
+    render(Path(directory), doc)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    if args.replot:
+        return replot(parser, args.replot)
     if args.quick:
         Ts, Ls = args.T or QUICK_T, args.L or QUICK_L
         if "--starts" not in (argv if argv is not None else sys.argv[1:]):
@@ -473,13 +505,8 @@ def main(argv=None) -> int:
         print(f"\nrandom geometries ({stats['count']}): gap mean {stats['mean_pct']:.3f} %, median "
               f"{stats['median_pct']:.3f} %, 95th pct {stats['p95_pct']:.3f} %, worst {stats['worst_pct']:.3f} %, "
               f"SCA within 0.1 %: {100 * stats['within_0.1pct']:.0f} %")
-    if not args.no_figures:
-        from . import figures
-
-        for c in cases + geo_cases:
-            add_gaps(c)
-        made = figures.make_all(out, cases, geo_cases)
-        print(f"figures: {', '.join(made)}")
+    render(out, {"provenance": meta, "cases": _sorted_cases(cases), "geometries": geo_cases},
+           figures_too=not args.no_figures)
     print(f"{len(cases)} cases in {time.perf_counter() - t0:.1f} s; results in {out}/")
     return 0
 

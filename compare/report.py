@@ -1,0 +1,547 @@
+"""The study against the paper's Section IV: each claim, the number we measure, a verdict.
+
+``python -m compare.report DIR [--readme README.md]`` reads ``DIR/gap.json`` (a study of
+``python -m compare.gap``), writes ``DIR/against_paper.md`` and, with ``--readme``, replaces
+the README's ``## Against the paper`` section by that text. ``compare.gap`` calls
+:func:`write` at the end of every study and on ``--replot``.
+
+Nothing here is a number typed in by hand: every measured value and every verdict is
+computed from the study's case records (AESRs, trajectories, powers, the bound). The
+thresholds that turn a measurement into a verdict are the named constants below, each
+stated in the report next to the claim it decides.
+
+Terms
+-----
+gain over a benchmark   100 (AESR_JTPO - AESR_bench) / AESR_bench [%], same backend
+hover slot              a slot whose move to the next slot is shorter than
+                        ``HOVER_FRAC`` v_max dt
+design                  the JTPO design of a case is its NLP row when there is one
+                        (the best found), else its SCA row (``design_row``)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HOVER_FRAC = 0.05        # a move shorter than 5 % of v_max dt is hovering
+FULL_SPEED_FRAC = 0.95   # a move at >= 95 % of v_max dt is "at the maximum speed"
+SIMILAR_M = 20.0         # [m] two trajectories "similar": within 2 v_max dt everywhere (paper scale 200 m)
+DIFFERENT_MW = 10.0      # [mW] two power profiles "quite different": 10 % of P_max apart somewhere
+SYMMETRIC_MW = 1.0       # [mW] a power profile "symmetric": P[n] and P[N+1-n] within 1 % of P_max
+SIGNIFICANT_PCT = 1.0    # [%] a gain we call significant
+PAPER_L = 400.0          # the paper's blocklength for Figs. 2 and 3
+PAPER_T = (60.0, 42.0)   # the paper's flight periods in Figs. 2 and 3 [s]
+BENCHMARKS = ("poft", "ftp-inf")
+LABEL = {"jtpo": "JTPO", "poft": "POFT", "ftp-inf": "FTP-Inf"}
+VERDICTS = ("holds", "partly", "does not hold", "not measured")
+
+
+# ----------------------------------------------------------------------------------
+# measurements on case records (shared with compare.figures)
+# ----------------------------------------------------------------------------------
+def L_of(case: dict) -> float:
+    return float(case["scenario"]["L"])
+
+
+def T_of(case: dict) -> float:
+    return float(case["scenario"]["T"])
+
+
+def fmt_L(L: float) -> str:
+    return "inf" if math.isinf(L) else f"{L:g}"
+
+
+def row(case: dict, scheme: str, backend: str) -> dict | None:
+    """The case's row of (scheme, backend) with a design, or None."""
+    for r in case["rows"]:
+        if r["scheme"] == scheme and r["backend"] == backend and r.get("aesr") is not None:
+            return r
+    return None
+
+
+def design_row(case: dict, scheme: str) -> dict | None:
+    """The scheme's design of the case: NLP (best found) if present, else SCA, else any."""
+    for b in ("nlp", "sca"):
+        r = row(case, scheme, b)
+        if r is not None and r.get("trajectory") is not None:
+            return r
+    return next((r for r in case["rows"] if r["scheme"] == scheme and r.get("trajectory") is not None), None)
+
+
+def nearest(cases: list[dict], T: float, L: float) -> dict | None:
+    """The case nearest to (T, L): nearest L first (on a log scale), then nearest T."""
+    if not cases:
+        return None
+
+    def dist_L(c):
+        a, b = L_of(c), L
+        if math.isinf(a) or math.isinf(b):
+            return 0.0 if a == b else math.inf
+        return abs(math.log(a / b))
+
+    return min(cases, key=lambda c: (dist_L(c), abs(T_of(c) - T), T_of(c)))
+
+
+def speeds(case: dict, r: dict) -> np.ndarray:
+    """Speed of each move q[n] -> q[n+1] [m/s], N - 1 values."""
+    q = np.asarray(r["trajectory"], dtype=float)
+    return np.linalg.norm(np.diff(q, axis=0), axis=1) / case["scenario"]["dt"]
+
+
+def hover_slots(case: dict, r: dict) -> np.ndarray:
+    """0-based slots n whose move to slot n + 1 is shorter than HOVER_FRAC v_max dt."""
+    return np.flatnonzero(speeds(case, r) < HOVER_FRAC * case["scenario"]["v_max"])
+
+
+def reach_time(case: dict) -> float:
+    """Shortest T [s] at which the UAV can fly q_I -> Bob -> q_F at v_max (then it can hover)."""
+    s = case["scenario"]
+    return (math.dist(s["q_start"], s["bob"]) + math.dist(s["bob"], s["q_end"])) / s["v_max"]
+
+
+def max_distance(a: dict, b: dict) -> tuple[float, int]:
+    """Largest ||q_a[n] - q_b[n]|| [m] over the slots, and its 0-based slot."""
+    d = np.linalg.norm(np.asarray(a["trajectory"]) - np.asarray(b["trajectory"]), axis=1)
+    return float(d.max()), int(d.argmax())
+
+
+def max_power_diff(a: dict, b: dict) -> tuple[float, int]:
+    """Largest |P_a[n] - P_b[n]| [mW] over the slots, and its 0-based slot."""
+    d = np.abs(np.asarray(a["power"]) - np.asarray(b["power"])) * 1e3
+    return float(d.max()), int(d.argmax())
+
+
+def gain_pct(jtpo: float | None, other: float | None) -> float | None:
+    """100 (jtpo - other) / other [%]; None when either is missing or other <= 0."""
+    if jtpo is None or other is None or not other > 0:
+        return None
+    return 100.0 * (jtpo - other) / other
+
+
+def spearman(x, y) -> float:
+    """Spearman rank correlation (average ranks for ties); nan for a constant input."""
+    def ranks(v):
+        v = np.asarray(v, dtype=float)
+        order = np.argsort(v, kind="mergesort")
+        rk = np.empty(len(v))
+        rk[order] = np.arange(len(v))
+        for val in np.unique(v):  # average ranks of ties
+            m = v == val
+            rk[m] = rk[m].mean()
+        return rk
+
+    rx, ry = ranks(x), ranks(y)
+    if rx.std() == 0 or ry.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+# ----------------------------------------------------------------------------------
+# claims
+# ----------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """One claim of the paper, what we measure for it and whether it holds."""
+
+    where: str      # the paper's figure or section
+    claim: str      # the claim in our words
+    measured: str   # the number(s) we measure, with the cases
+    verdict: str    # one of VERDICTS
+
+    def __post_init__(self):
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"verdict must be one of {VERDICTS}, got {self.verdict!r}")
+
+
+def _verdict(flags: list[bool]) -> str:
+    if not flags:
+        return "not measured"
+    return "holds" if all(flags) else ("does not hold" if not any(flags) else "partly")
+
+
+def _range(vals: list[float], unit: str = " %", fmt: str = ".2f") -> str:
+    if not vals:
+        return "-"
+    lo, hi = min(vals), max(vals)
+    return f"{lo:{fmt}}{unit}" if math.isclose(lo, hi) else f"{lo:{fmt}} to {hi:{fmt}}{unit}"
+
+
+def _figure_cases(cases: list[dict]) -> list[dict]:
+    """The cases standing in for the paper's Figs. 2-3: the paper's L (or the nearest), every T."""
+    if not cases:
+        return []
+    L = L_of(nearest(cases, PAPER_T[0], PAPER_L))
+    return sorted((c for c in cases if L_of(c) == L), key=T_of)
+
+
+def _Ts(cs) -> str:
+    return ", ".join(f"{T_of(c):g}" for c in cs)
+
+
+def claim_similar_trajectories(cases):
+    cs = _figure_cases(cases)
+    meas, flags = [], []
+    for c in cs:
+        a, b = design_row(c, "jtpo"), design_row(c, "ftp-inf")
+        if a and b:
+            d, n = max_distance(a, b)
+            meas.append(f"T = {T_of(c):g} s: {d:.1f} m")
+            flags.append(d <= SIMILAR_M)
+    L = fmt_L(L_of(cs[0])) if cs else "-"
+    return Claim("Fig. 2", "The JTPO trajectories are similar to the FTP-Inf ones.",
+                 f"largest distance between the two at the same slot, L = {L}: " + "; ".join(meas)
+                 + f" (similar: <= {SIMILAR_M:g} m)", _verdict(flags))
+
+
+def claim_long_flight_hovers(cases):
+    cs = [c for c in _figure_cases(cases) if T_of(c) >= reach_time(c)]
+    meas, flags = [], []
+    for c in cs:
+        r = design_row(c, "jtpo")
+        if not r:
+            continue
+        v = speeds(c, r)
+        vmax = c["scenario"]["v_max"]
+        h = hover_slots(c, r)
+        moving = v >= HOVER_FRAC * vmax
+        full = float(np.mean(v[moving] >= FULL_SPEED_FRAC * vmax)) if moving.any() else 0.0
+        q = np.asarray(r["trajectory"])
+        at = q[h].mean(axis=0) if h.size else None
+        meas.append(f"T = {T_of(c):g} s: {h.size} hover slots"
+                    + (f" at ({at[0]:.1f}, {at[1]:.1f}) m" if at is not None else "")
+                    + f", {100 * full:.0f} % of the other moves at >= {100 * FULL_SPEED_FRAC:.0f} % of v_max")
+        flags.append(h.size > 0 and full >= 0.9)
+    t_reach = f"{reach_time(cases[0]):.1f}" if cases else "-"
+    return Claim("Fig. 2, 3(b)", "When T is long enough to reach Bob (T = 60 s in the paper), the UAV flies at "
+                 "v_max to a point near Bob, hovers there, and flies on at v_max.",
+                 f"JTPO, every T >= {t_reach} s (q_I -> Bob -> q_F at v_max): " + ("; ".join(meas) or "no such T in the run"),
+                 _verdict(flags))
+
+
+def claim_hover_beyond_bob(cases):
+    cs = [c for c in _figure_cases(cases) if T_of(c) >= reach_time(c)]
+    meas, flags = [], []
+    for c in cs:
+        r = design_row(c, "jtpo")
+        h = hover_slots(c, r) if r else np.array([])
+        if not h.size:
+            continue
+        s = c["scenario"]
+        at = np.asarray(r["trajectory"])[h].mean(axis=0)
+        bob, eve = np.asarray(s["bob"]), np.asarray(s["eve"])
+        side = float(np.dot(at - bob, (eve - bob) / np.linalg.norm(eve - bob)))
+        meas.append(f"T = {T_of(c):g} s: {np.linalg.norm(at - bob):.1f} m from Bob, {-side:.1f} m beyond Bob "
+                    f"away from Eve")
+        flags.append(side < 0)
+    return Claim("Fig. 2", "The hover point is near Bob, on the side away from Eve (a trade-off between Bob's "
+                 "rate and Eve's).", "JTPO: " + ("; ".join(meas) or "no hovering design in the run"), _verdict(flags))
+
+
+def claim_farther_from_eve(cases):
+    meas, flags = [], []
+    for c in _figure_cases(cases):
+        eve = np.asarray(c["scenario"]["eve"])
+        mean_d = {}
+        for s in ("jtpo", "ftp-inf", "poft"):
+            r = design_row(c, s)
+            if r:
+                mean_d[s] = float(np.linalg.norm(np.asarray(r["trajectory"]) - eve, axis=1).mean())
+        if "poft" in mean_d and len(mean_d) > 1:
+            meas.append(f"T = {T_of(c):g} s: " + ", ".join(f"{k} {v:.1f} m" for k, v in mean_d.items()))
+            flags.append(all(v > mean_d["poft"] for k, v in mean_d.items() if k != "poft"))
+    return Claim("Fig. 2", "The JTPO and FTP-Inf trajectories stay farther from Eve than POFT's line-segment "
+                 "trajectory.", "mean distance to Eve over the slots: " + "; ".join(meas), _verdict(flags))
+
+
+def claim_short_flight_no_hover(cases):
+    cs = [c for c in _figure_cases(cases) if T_of(c) < reach_time(c)]
+    meas, flags = [], []
+    for c in cs:
+        r = design_row(c, "jtpo")
+        if not r:
+            continue
+        v = speeds(c, r)
+        vmax = c["scenario"]["v_max"]
+        db = float(np.linalg.norm(np.asarray(r["trajectory"]) - np.asarray(c["scenario"]["bob"]), axis=1).min())
+        meas.append(f"T = {T_of(c):g} s: slowest move {v.min():.2f} m/s (v_max {vmax:g}), closest to Bob {db:.1f} m")
+        flags.append(v.min() >= FULL_SPEED_FRAC * vmax and db > 1.0)
+    t_reach = f"{reach_time(cases[0]):.1f}" if cases else "-"
+    return Claim("Fig. 2, 3(d)", "When T is too short to reach Bob (T = 42 s in the paper), the UAV flies at v_max "
+                 "all the way, on a curve towards Bob, without hovering.",
+                 f"JTPO, every T < {t_reach} s: " + ("; ".join(meas) or "no such T in the run"), _verdict(flags))
+
+
+def claim_power_symmetric(cases):
+    worst, flags = {}, []
+    for c in _figure_cases(cases):
+        for s in ("jtpo", "poft", "ftp-inf"):
+            r = design_row(c, s)
+            if r and r.get("power") is not None:
+                P = np.asarray(r["power"]) * 1e3
+                d = float(np.abs(P - P[::-1]).max())
+                worst[s] = max(worst.get(s, 0.0), d)
+                flags.append(d <= SYMMETRIC_MW)
+    return Claim("Fig. 3(a), (c)", "The power profiles are symmetric in time (slot n and slot N + 1 - n).",
+                 "largest |P[n] - P[N+1-n]| over the T of the run: "
+                 + ", ".join(f"{k} {v:.2f} mW" for k, v in worst.items()) + f" (symmetric: <= {SYMMETRIC_MW:g} mW)",
+                 _verdict(flags))
+
+
+def claim_power_differs(cases):
+    meas, flags = [], []
+    for c in _figure_cases(cases):
+        a, b = design_row(c, "jtpo"), design_row(c, "ftp-inf")
+        if a and b:
+            dp, n = max_power_diff(a, b)
+            dq, _ = max_distance(a, b)
+            meas.append(f"T = {T_of(c):g} s: {dp:.0f} mW (slot {n + 1}; trajectories within {dq:.1f} m)")
+            flags.append(dp >= DIFFERENT_MW)
+    return Claim("Fig. 3(a), (c)", "JTPO's power is quite different from FTP-Inf's although their trajectories "
+                 "are similar.", "largest |P_JTPO[n] - P_FTP-Inf[n]|: " + "; ".join(meas)
+                 + f" (quite different: >= {DIFFERENT_MW:g} mW)", _verdict(flags))
+
+
+def claim_start_later(cases):
+    meas, flags = [], []
+    for c in _figure_cases(cases):
+        first = {}
+        for s in ("jtpo", "poft", "ftp-inf"):
+            r = design_row(c, s)
+            if r and r.get("active_first") is not None:
+                first[s] = r["active_first"] + 1
+        if "ftp-inf" in first and len(first) > 1:
+            meas.append(f"T = {T_of(c):g} s: " + ", ".join(f"{k} {v}" for k, v in first.items()))
+            flags.append(all(v > first["ftp-inf"] for k, v in first.items() if k != "ftp-inf"))
+    return Claim("Fig. 3(a), (c)", "JTPO and POFT start transmitting later than FTP-Inf (the finite-blocklength "
+                 "penalty makes a positive rate harder to reach).", "first transmitting slot (1-based): "
+                 + "; ".join(meas), _verdict(flags))
+
+
+def claim_power_follows_bob(cases):
+    rho, flags = {}, []
+    for c in _figure_cases(cases):
+        bob = np.asarray(c["scenario"]["bob"])
+        for s in ("jtpo", "poft", "ftp-inf"):
+            r = design_row(c, s)
+            if r and r.get("power") is not None:
+                d = np.linalg.norm(np.asarray(r["trajectory"]) - bob, axis=1)
+                x = spearman(r["power"], d)
+                if math.isfinite(x):
+                    rho.setdefault(s, []).append(x)
+                    flags.append(x < 0)
+    return Claim("Fig. 3(a), (c)", "Every scheme transmits more power when the UAV is closer to Bob.",
+                 "Spearman correlation of P[n] with the distance to Bob, over the T of the run: "
+                 + ", ".join(f"{k} {_range(v, '', '.2f')}" for k, v in rho.items()) + " (negative: the claim)",
+                 _verdict(flags))
+
+
+def gains(cases: list[dict], bench: str, backend: str) -> dict[tuple[float, float], float]:
+    """{(T, L): gain of JTPO over ``bench`` [%]} for one backend."""
+    out = {}
+    for c in cases:
+        a, b = row(c, "jtpo", backend), row(c, bench, backend)
+        g = gain_pct(a and a["aesr"], b and b["aesr"])
+        if g is not None:
+            out[T_of(c), L_of(c)] = g
+    return out
+
+
+def _backends(cases) -> list[str]:
+    found = {r["backend"] for c in cases for r in c["rows"] if r.get("aesr") is not None}
+    return [b for b in ("nlp", "sca") if b in found] + sorted(found - {"nlp", "sca"})
+
+
+def claim_outperforms(cases, bench):
+    meas, flags = [], []
+    for b in _backends(cases):
+        g = gains(cases, bench, b)
+        for L in sorted({k[1] for k in g}):
+            vals = [v for k, v in g.items() if k[1] == L]
+            meas.append(f"{b.upper()} L = {fmt_L(L)}: {_range(vals)}")
+        flags += [v > 0 for v in g.values()]
+    why = "the blocklength in the design" if bench == "ftp-inf" else "the trajectory optimisation"
+    n_bad = sum(not f for f in flags)
+    return Claim("Fig. 4", f"JTPO achieves a higher AESR than {LABEL[bench]} at every T and L "
+                 f"(thanks to {why}).", "gain over T: " + "; ".join(meas)
+                 + (f"; {n_bad} of {len(flags)} cases not above" if n_bad else ""), _verdict(flags))
+
+
+def claim_significant(cases):
+    meas, flags = [], []
+    for bench in BENCHMARKS:
+        for b in _backends(cases):
+            g = gains(cases, bench, b)
+            if g:
+                k = sum(v >= SIGNIFICANT_PCT for v in g.values())
+                meas.append(f"over {bench} ({b.upper()}): {k} of {len(g)} cases")
+                flags += [v >= SIGNIFICANT_PCT for v in g.values()]
+    # which gains a solver's shortfall could explain: JTPO's certified gap is the most it can be below optimum
+    cg = [r["certified_gap"] for c in cases for r in c["rows"]
+          if r["scheme"] == "jtpo" and r["backend"] == "nlp" and r.get("certified_gap") is not None]
+    tail = f"; JTPO (NLP) is within {max(cg):.2f} % of the certified bound in every case" if cg else ""
+    return Claim("Sec. V (Conclusions)", "JTPO is *significantly* better than both benchmarks.",
+                 f"cases with a gain >= {SIGNIFICANT_PCT:g} %: " + "; ".join(meas) + tail, _verdict(flags))
+
+
+def claim_rises_with(cases, axis):
+    """AESR of every scheme rises with T (axis 'T', at each L) or with L (axis 'L', at each T)."""
+    n_ok = n = 0
+    bad = []
+    for b in _backends(cases):
+        for s in ("jtpo", "poft", "ftp-inf"):
+            pts = {}
+            for c in cases:
+                r = row(c, s, b)
+                if r is not None:
+                    pts[T_of(c), L_of(c)] = r["aesr"]
+            fixed_vals = sorted({k[1 if axis == "T" else 0] for k in pts})
+            for f in fixed_vals:
+                seq = sorted((k[0 if axis == "T" else 1], v) for k, v in pts.items() if k[1 if axis == "T" else 0] == f)
+                for (x0, v0), (x1, v1) in zip(seq, seq[1:]):
+                    n += 1
+                    if v1 > v0:
+                        n_ok += 1
+                    else:
+                        bad.append(f"{s} {b.upper()} {'L' if axis == 'T' else 'T'} = {f:g}: {x0:g} -> {x1:g}")
+    if axis == "T":
+        text = "The AESR of every scheme rises with T (longer hovering)."
+    else:
+        text = "The AESR of every scheme rises with L (smaller finite-blocklength penalty, eq. (4))."
+    meas = f"{n_ok} of {n} consecutive pairs of {axis} rise" + (f"; not: {', '.join(bad[:5])}" if bad else "")
+    verdict = "not measured" if n == 0 else ("holds" if n_ok == n else ("does not hold" if n_ok == 0 else "partly"))
+    return Claim("Fig. 4", text, meas, verdict)
+
+
+def claim_ftpinf_gap_shrinks_with_L(cases):
+    meas, flags = [], []
+    for b in _backends(cases):
+        g = gains(cases, "ftp-inf", b)
+        Ls = sorted({k[1] for k in g})
+        if len(Ls) < 2:
+            continue
+        med = {L: float(np.median([v for k, v in g.items() if k[1] == L])) for L in Ls}
+        meas.append(f"{b.upper()} median gain " + ", ".join(f"L = {fmt_L(L)}: {v:.2f} %" for L, v in med.items()))
+        flags.append(all(med[x] > med[y] for x, y in zip(Ls, Ls[1:])))
+    return Claim("Fig. 4 (our reading)", "Designing for the finite blocklength matters more the shorter the block: "
+                 "JTPO's gain over FTP-Inf shrinks as L grows.", "; ".join(meas) or "needs two L values in the run",
+                 _verdict(flags))
+
+
+def claim_blocklength_effect(cases):
+    Ls = sorted({L_of(c) for c in cases})
+    meas, flags = [], []
+    if len(Ls) >= 2:
+        for T in sorted({T_of(c) for c in cases}):
+            des = {L_of(c): design_row(c, "jtpo") for c in cases if T_of(c) == T}
+            des = {L: r for L, r in des.items() if r is not None}
+            if len(des) < 2:
+                continue
+            pairs = [(a, b) for a in des for b in des if a < b]
+            dq = max(max_distance(des[a], des[b])[0] for a, b in pairs)
+            dp = max(max_power_diff(des[a], des[b])[0] for a, b in pairs)
+            meas.append((T, dq, dp))
+            flags.append(dq <= SIMILAR_M and dp >= DIFFERENT_MW)
+    text = (f"over T = {_range([m[0] for m in meas], ' s', 'g')}, between L = "
+            + ", ".join(fmt_L(L) for L in Ls) + f": trajectories at most {_range([m[1] for m in meas], ' m', '.1f')} apart, "
+            f"powers up to {_range([m[2] for m in meas], ' mW', '.0f')} apart (fig5)") if meas else "needs two L values in the run"
+    return Claim("Fig. 3 (our reading)", "The blocklength changes the power much more than the trajectory "
+                 "(JTPO vs FTP-Inf: similar paths, different powers; the same between finite L).",
+                 text, _verdict(flags))
+
+
+def claims(cases: list[dict]) -> list[Claim]:
+    """Every claim of Section IV measured on ``cases`` (the harness's case records)."""
+    cases = [c for c in cases if c.get("rows")]
+    if not cases:
+        return []
+    return [claim_similar_trajectories(cases), claim_long_flight_hovers(cases), claim_hover_beyond_bob(cases),
+            claim_farther_from_eve(cases), claim_short_flight_no_hover(cases), claim_power_symmetric(cases),
+            claim_power_differs(cases), claim_start_later(cases), claim_power_follows_bob(cases),
+            claim_outperforms(cases, "ftp-inf"), claim_outperforms(cases, "poft"), claim_significant(cases),
+            claim_rises_with(cases, "T"), claim_rises_with(cases, "L"), claim_ftpinf_gap_shrinks_with_L(cases),
+            claim_blocklength_effect(cases)]
+
+
+def gains_table(cases: list[dict]) -> str:
+    """Markdown table: JTPO's gain over each benchmark per T and L, one column per backend."""
+    bks = _backends(cases)
+    cols = [(bench, b) for bench in BENCHMARKS for b in bks]
+    g = {col: gains(cases, *col) for col in cols}
+    keys = sorted({k for d in g.values() for k in d}, key=lambda k: (k[1], k[0]))
+    head = ["T [s]", "L"] + [f"vs {bench} {b.upper()} [%]" for bench, b in cols]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for k in keys:
+        cells = [f"{k[0]:g}", fmt_L(k[1])] + ["-" if k not in g[col] else f"{g[col][k]:.2f}" for col in cols]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def markdown(doc: dict, source: str = "results/gap.json", heading: str = "## Against the paper") -> str:
+    """README-ready markdown for one study (``doc`` = the parsed gap.json, read from ``source``)."""
+    cases = doc.get("cases", [])
+    prov = doc.get("provenance", {})
+    cl = claims(cases)
+    Ts = sorted({T_of(c) for c in cases})
+    Ls = sorted({L_of(c) for c in cases})
+    out = [heading, "",
+           f"Generated by `compare/report.py` from `{source}` "
+           f"(`{prov.get('command', '?').strip()}`, commit {str(prov.get('git_commit'))[:7]}, "
+           f"{prov.get('starts', '?')} NLP starts; T = {', '.join(f'{t:g}' for t in Ts)} s, "
+           f"L = {', '.join(fmt_L(L) for L in Ls)}). Each claim of the paper's Section IV in our words, what we "
+           "measure for it and whether it holds. Trajectory and power claims use the JTPO design of the NLP "
+           f"(the best found) at L = {fmt_L(L_of(nearest(cases, PAPER_T[0], PAPER_L))) if cases else '-'}; "
+           f"a hover slot moves less than {100 * HOVER_FRAC:g} % of v_max dt. The paper gives no numbers, "
+           "only figures, so a verdict says whether the shape of the claim holds in our data.", "",
+           "| where | claim | measured | verdict |", "|---|---|---|---|"]
+    cell = lambda t: t.replace("|", "\\|")  # noqa: E731  (a bar inside a cell would end it)
+    out += [f"| {cell(c.where)} | {cell(c.claim)} | {cell(c.measured)} | **{c.verdict}** |" for c in cl]
+    out += ["", "JTPO's AESR gain over each benchmark, 100 (AESR_JTPO - AESR_bench) / AESR_bench, same backend:", "",
+            gains_table(cases).rstrip("\n"), ""]
+    return "\n".join(out) + "\n"
+
+
+def write(out: Path, doc: dict) -> Path:
+    """Write ``out/against_paper.md`` for the study ``doc``; returns its path."""
+    from .gap import atomic_write
+
+    path = Path(out) / "against_paper.md"
+    atomic_write(path, markdown(doc, source=(Path(out) / "gap.json").as_posix()))
+    return path
+
+
+def replace_section(readme: str, section: str, heading: str = "## Against the paper") -> str:
+    """``readme`` with the section under ``heading`` replaced by ``section`` (appended if absent)."""
+    pat = re.compile(rf"^{re.escape(heading)}\s*$.*?(?=^## |\Z)", re.M | re.S)
+    if pat.search(readme):
+        return pat.sub(lambda m: section.rstrip("\n") + "\n\n", readme, count=1)
+    return readme.rstrip("\n") + "\n\n" + section
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m compare.report", description=__doc__.split("\n\n")[0])
+    p.add_argument("dir", help="a study's output directory (holds gap.json)")
+    p.add_argument("--readme", default=None, help="also replace this README's '## Against the paper' section")
+    args = p.parse_args(argv)
+    src = Path(args.dir) / "gap.json"
+    if not src.is_file():
+        p.error(f"{src}: no such file; run python -m compare.gap --out {args.dir} first")
+    doc = json.loads(src.read_text())
+    path = write(Path(args.dir), doc)
+    print(f"wrote {path}")
+    if args.readme:
+        readme = Path(args.readme)
+        readme.write_text(replace_section(readme.read_text(), markdown(doc, source=src.as_posix())))
+        print(f"replaced '## Against the paper' in {readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
