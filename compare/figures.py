@@ -24,6 +24,8 @@ log = logging.getLogger("compare.figures")
 
 SCHEMES = ("jtpo", "poft", "ftp-inf")
 PAPER_FIG23 = ((60.0, 400.0), (42.0, 400.0))                    # Figs. 2 and 3 of the paper
+ZERO_REL = 1e-6   # multistart: a start below 1e-6 x the best is at AESR 0
+ZOOM_REL = 0.9    # multistart: the axis shows the optima within 10 % of the best
 PAPER_MULTISTART = ((42.0, 400.0), (60.0, 400.0), (80.0, 1000.0))  # the NOTES' reference cases
 
 
@@ -40,10 +42,10 @@ def _pick(cases, wanted):
         if c is None:
             continue
         if (T_of(c), L_of(c)) != (T, L):
-            subs.append(f"T = {T:g} s, L = {fmt_L(L)} -> T = {T_of(c):g} s, L = {fmt_L(L_of(c))}")
+            subs.append(f"({T:g} s, {fmt_L(L)}) \u2192 ({T_of(c):g} s, {fmt_L(L_of(c))})")
         if c not in picked:
             picked.append(c)
-    note = ("not in this study, nearest shown: " + "; ".join(subs)) if subs else ""
+    note = ("the paper's (T, L) not in this study, nearest shown: " + "; ".join(subs)) if subs else ""
     return picked, note
 
 
@@ -68,69 +70,101 @@ def _legend_below(fig, axes, ncol=3, extra=()):
     for h, lab in extra:
         handles.append(h)
         labels.append(lab)
+    # schemes in the order JTPO, POFT, FTP-Inf (NLP before SCA), then everything else
+    order = [style.scheme_label(s) for s in SCHEMES]
+
+    def rank(i):
+        lab = labels[i]
+        for k, name in enumerate(order):
+            if lab.startswith(name + " ") or lab == name:
+                return (k, "(SCA)" in lab, i)
+        return (len(order), False, i)
+
+    idx = sorted(range(len(labels)), key=rank)
+    handles, labels = [handles[i] for i in idx], [labels[i] for i in idx]
     fig.legend(handles, labels, loc="outside lower center", ncol=ncol)
 
 
 def _note(fig, note):
     if note:
-        fig.suptitle(note, fontsize=style.FONT_PT, style="italic")
+        fig.suptitle(style.wrap(note, fig.get_figwidth()), fontsize=style.FONT_PT, style="italic")
 
 
 # ----------------------------------------------------------------------------------
 # fig2: trajectories
 # ----------------------------------------------------------------------------------
+def _people(ax, s, ms=5):
+    """Bob and Eve as hollow markers on top: they never hide a trajectory or a hover dot."""
+    ax.plot(*s["bob"], marker="^", mfc="none", mec="k", mew=0.9, ms=ms, ls="none", zorder=6, label="Bob")
+    ax.plot(*s["eve"], marker="v", mfc="none", mec="k", mew=0.9, ms=ms, ls="none", zorder=6, label="Eve")
+
+
 def fig_trajectories(out, cases, made):
     picked, note = _pick(cases, PAPER_FIG23)
     picked = sorted(picked, key=T_of)
     if not picked:
         raise Skip("no case")
     n = len(picked)
-    fig, axes = style.figure(style.TWO_COLUMN, 2.55, 1, n, layout="constrained")
+    fig, axes = style.figure(style.TWO_COLUMN if n > 1 else style.ONE_COLUMN, 2.75, 1, n, layout="constrained")
     for k, (ax, c) in enumerate(zip(axes[0], picked)):
         s = c["scenario"]
-        bob, eve = s["bob"], s["eve"]
-        # Bob and Eve first and small, so nothing on the trajectory hides behind them
-        ax.plot(*bob, marker="P", color="0.3", ms=4, ls="none", zorder=1, label="Bob")
-        ax.plot(*eve, marker="X", color="0.3", ms=4, ls="none", zorder=1, label="Eve")
-        ax.plot(*s["q_start"], marker=">", color="0.3", ms=3.5, ls="none", label=r"$q_I$ / $q_F$")
-        ax.plot(*s["q_end"], marker="<", color="0.3", ms=3.5, ls="none")
-        ins = ax.inset_axes([0.62, 0.56, 0.36, 0.42])
-        ins.plot(*bob, marker="P", color="0.3", ms=5, ls="none", zorder=1)
-        texts = []
-        for scheme in SCHEMES:
+        bob = s["bob"]
+        _people(ax, s)
+        ax.plot(*zip(s["q_start"], s["q_end"]), marker="D", color="0.35", ms=3, ls="none", zorder=6,
+                label=r"$q_I$, $q_F$")
+        half = 30.0  # [m] the inset's half width around Bob
+        xs = [p[0] for p in (s["bob"], s["eve"], s["q_start"], s["q_end"])]
+        ys = [p[1] for p in (s["bob"], s["eve"], s["q_start"], s["q_end"])]
+        lines = []
+        for scheme in ("ftp-inf", "poft", "jtpo"):
             for backend in ("nlp", "sca"):
                 r = row(c, scheme, backend)
                 if r is None or r.get("trajectory") is None:
                     continue
                 q = np.asarray(r["trajectory"])
-                kw = style.line(scheme, backend)
-                kw["markevery"] = max(1, len(q) // 8)
-                ax.plot(q[:, 0], q[:, 1], **kw, zorder=2)
-                ins.plot(q[:, 0], q[:, 1], **{**kw, "marker": None, "label": None}, zorder=2)
-                h = hover_slots(c, r)
-                if h.size:
-                    # hover slots: a filled dot at each, on top of everything
-                    ins.plot(q[h, 0], q[h, 1], ls="none", marker="o", ms=4 if backend == "nlp" else 2.5,
-                             color=kw["color"], zorder=3)
-                    ax.plot(q[h, 0], q[h, 1], ls="none", marker="o", ms=3, color=kw["color"], zorder=3)
-                    if backend == "nlp" or row(c, scheme, "nlp") is None:
-                        texts.append(f"{style.scheme_label(scheme)}: {h.size} at ({q[h, 0].mean():.0f}, "
-                                     f"{q[h, 1].mean():.0f})")
-        half = 30.0
+                xs += [q[:, 0].min(), q[:, 0].max()]
+                ys += [q[:, 1].min(), q[:, 1].max()]
+                kw = style.line(scheme, backend, len(q), n_marks=6)
+                if scheme == "ftp-inf":  # a wide pale band under JTPO, which it follows within metres
+                    kw.update(linewidth=3.0, alpha=0.45)
+                lines.append((scheme, backend, q, kw, hover_slots(c, r)))
+        pad = 15.0
+        x0, x1, y0, y1 = min(xs) - pad, max(xs) + pad, min(ys) - pad, max(ys) + pad
+        # the inset sits in the empty band between the route and Eve, square, half the height
+        side = 0.44 * (y1 - y0)
+        ins = ax.inset_axes([x1 - pad - side - 0.12 * (x1 - x0), y0 + 0.15 * (y1 - y0), side, side],
+                            transform=ax.transData)
+        texts = []
+        for scheme, backend, q, kw, h in lines:
+            ax.plot(q[:, 0], q[:, 1], **kw)
+            ins.plot(q[:, 0], q[:, 1], **{**kw, "marker": None, "label": None})
+            if h.size:  # hover slots: a filled dot, over the line and under the hollow Bob
+                dot = {"ls": "none", "marker": "o", "color": kw["color"], "zorder": 5,
+                       "ms": 4.5 if backend == "nlp" else 2.5}
+                ins.plot(q[h, 0], q[h, 1], **dot)
+                ax.plot(q[h, 0], q[h, 1], **{**dot, "ms": 3})
+                if backend == "nlp" or row(c, scheme, "nlp") is None:
+                    texts.append(f"{style.scheme_label(scheme)} {h.size} at ({q[h, 0].mean():.0f}, {q[h, 1].mean():.0f})")
+        _people(ins, s, ms=7)
         ins.set_xlim(bob[0] - half, bob[0] + half)
         ins.set_ylim(bob[1] - half, bob[1] + half)
-        ins.set_aspect("equal")
-        ins.tick_params(labelsize=style.FONT_PT, length=2, pad=1)
-        ins.set_title(f"around Bob (±{half:g} m)", pad=2)
+        ticks = np.arange(-half + 10, half, 10)
+        ins.set_xticks(bob[0] + ticks, labels=[])
+        ins.set_yticks(bob[1] + ticks, labels=[])
+        ins.tick_params(length=2)
         ins.grid(False)
-        ax.text(0.02, 0.02, ("hover slots (dots):\n" + "\n".join(texts)) if texts else "no hover slots",
-                transform=ax.transAxes, va="bottom", ha="left")
+        ins.set_xlabel(f"Bob \u00b1{half:g} m", labelpad=1)
+        ax.indicate_inset_zoom(ins, edgecolor="0.5", alpha=0.8)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal", adjustable="box")
+        ax.text(0.99, 0.98, "hover slots:\n" + ("\n".join(reversed(texts)) or "none"), transform=ax.transAxes,
+                ha="right", va="top", linespacing=1.1)
         ax.set_title(_case_title(c, "abcd"[k]))
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-    _legend_below(fig, axes, ncol=5, extra=[(axes[0][0].plot([], [], ls="none", marker="o", color="0.3", ms=3)[0],
-                                              "hover slot")])
+    dot = axes[0][0].plot([], [], ls="none", marker="o", color="0.35", ms=3)[0]
+    _legend_below(fig, axes, ncol=5, extra=[(dot, "hover slot")])
     _note(fig, note)
     style.save(fig, out, "fig2_trajectories", made)
 
@@ -157,15 +191,14 @@ def fig_power_speed(out, cases, made):
                     continue
                 P = np.asarray(r["power"]) * 1e3
                 v = speeds(c, r)
-                kw = style.line(scheme, backend)
-                kw["markevery"] = max(1, len(P) // 10)
+                kw = style.line(scheme, backend, len(P), n_marks=5)
                 axp.plot(np.arange(1, len(P) + 1), P, **kw)
                 axv.plot(np.arange(1, len(v) + 1), v, **kw)
-        axp.axhline(p_bar, color="0.3", lw=0.8, ls=(0, (4, 1, 1, 1)), label=r"$\bar P$ (average budget)")
+        axp.axhline(p_bar, color="0.45", lw=0.8, ls=(0, (4, 1, 1, 1)), zorder=1, label=r"$\bar P$ (average budget)")
         axp.set_ylim(-0.03 * p_max, 1.08 * p_max)
         axp.set_ylabel("power P[n] [mW]")
         axp.set_title(f"({next(letters)}) power, {_case_title(c)}")
-        axv.axhline(s["v_max"], color="0.3", lw=0.8, ls=(0, (4, 1, 1, 1)), label=r"$V_{max}$")
+        axv.axhline(s["v_max"], color="0.45", lw=0.8, ls=(0, (4, 1, 1, 1)), zorder=1, label=r"$V_{max}$")
         axv.set_ylim(0.0, 1.08 * s["v_max"])
         axv.set_ylabel("speed [m/s]")
         axv.set_title(f"({next(letters)}) speed, {_case_title(c)}")
@@ -211,7 +244,7 @@ def fig_aesr_vs_T(out, cases, made):
             has_bound = True
             top.plot(*zip(*bt), **style.bound_line())
         top.set_title(f"({'abcdef'[j]}) L = {fmt_L(L)}")
-        bot.set_yscale("log")
+        style.percent_log_axis(bot)
         bot.set_xlabel("flight period T [s]")
         if len(g) == 1:
             top.set_xlim(T_of(g[0]) - 2.5, T_of(g[0]) + 2.5)
@@ -262,40 +295,48 @@ def fig_blocklength_effect(out, cases, made):
             backends_used.add(r["backend"])
             q = np.asarray(r["trajectory"])
             P = np.asarray(r["power"]) * 1e3
-            color = style.shade("jtpo", i, len(keys))
-            kw = {**style.BACKEND_LINE[r["backend"]], "color": color, "label": f"L = {fmt_L(L)}",
-                  "markevery": max(1, len(P) // 8)}
-            kw["marker"] = "os^Dv"[i % 5]
+            kw = {**style.BACKEND_LINE[r["backend"]], "color": style.shade("jtpo", i, len(keys)),
+                  "label": f"L = {fmt_L(L)}", "marker": "os^Dv"[i % 5],
+                  # the lighter (shorter-L) curves wider, so a curve drawn over them leaves them visible
+                  "linewidth": 1.0 + 1.6 * (len(keys) - 1 - i) / max(1, len(keys) - 1),
+                  "markevery": (i * max(1, len(P) // 8) // max(1, len(keys)), max(1, len(P) // 8))}
             top.plot(q[:, 0], q[:, 1], **kw)
             bot.plot(np.arange(1, len(P) + 1), P, **kw)
         s = des[keys[0]][0]["scenario"] if keys else None
         if s:
-            top.plot(*s["bob"], marker="P", color="0.3", ms=4, ls="none", zorder=1)
-            top.annotate("Bob", s["bob"], xytext=(3, -9), textcoords="offset points")
+            _people(top, s)
+            top.annotate("Bob", s["bob"], xytext=(-5, -12), textcoords="offset points", ha="right")
+            pts = [np.asarray(des[L][1]["trajectory"]) for L in keys]
+            pts += [np.asarray([s[k]]) for k in ("bob", "eve", "q_start", "q_end")]
+            allp = np.vstack(pts)
+            top.set_xlim(allp[:, 0].min() - 25, allp[:, 0].max() + 15)
+            top.set_ylim(allp[:, 1].min() - 15, allp[:, 1].max() + 15)
+        dq_text = dp_text = ""
         pairs = [(a, b) for a in keys for b in keys if a < b]
         if pairs:
-            dq = max(((max_distance(des[a][1], des[b][1]), a, b) for a, b in pairs), key=lambda x: x[0][0])
-            dp = max(((max_power_diff(des[a][1], des[b][1]), a, b) for a, b in pairs), key=lambda x: x[0][0])
-            (dqv, dqn), qa, qb = dq
-            (dpv, dpn), pa, pb = dp
-            top.text(0.97, 0.5, f"largest distance\n{dqv:.1f} m (slot {dqn + 1},\nL = {fmt_L(qa)} vs {fmt_L(qb)})",
-                     transform=top.transAxes, ha="right", va="center")
-            qa_, qb_ = np.asarray(des[qa][1]["trajectory"])[dqn], np.asarray(des[qb][1]["trajectory"])[dqn]
-            top.plot(*qa_, marker="o", ms=6, mfc="none", color="k", ls="none")
+            (dqv, dqn), qa, qb = max(((max_distance(des[a][1], des[b][1]), a, b) for a, b in pairs),
+                                     key=lambda x: x[0][0])
+            (dpv, dpn), pa, pb = max(((max_power_diff(des[a][1], des[b][1]), a, b) for a, b in pairs),
+                                     key=lambda x: x[0][0])
+            vs = lambda a, b: "" if len(keys) == 2 else f", L = {fmt_L(a)} vs {fmt_L(b)}"  # noqa: E731
+            dq_text = f"\nlargest distance {dqv:.1f} m (slot {dqn + 1}{vs(qa, qb)}, circled)"
+            dp_text = f"\nlargest difference {dpv:.0f} mW (slot {dpn + 1}{vs(pa, pb)}, arrow)"
+            top.plot(*np.asarray(des[qa][1]["trajectory"])[dqn], marker="o", ms=7, mfc="none", mec="k",
+                     mew=0.8, ls="none", zorder=7)
             pa_, pb_ = (np.asarray(des[x][1]["power"])[dpn] * 1e3 for x in (pa, pb))
-            bot.annotate("", xy=(dpn + 1, pa_), xytext=(dpn + 1, pb_),
-                         arrowprops={"arrowstyle": "<->", "color": "k", "lw": 0.8, "shrinkA": 0, "shrinkB": 0})
-            bot.text(0.03, 0.5, f"largest difference\n{dpv:.0f} mW (slot {dpn + 1},\nL = {fmt_L(pa)} vs {fmt_L(pb)})",
-                     transform=bot.transAxes, ha="left", va="center")
-        top.set_title(f"({'ab'[j]}) JTPO trajectory, T = {T:g} s")
+            bot.annotate("", xy=(dpn + 1, pa_), xytext=(dpn + 1, pb_), zorder=7,
+                         arrowprops={"arrowstyle": "<->", "color": "k", "lw": 0.9, "shrinkA": 0, "shrinkB": 0})
+        top.set_title(f"({'ab'[j]}) JTPO trajectory, T = {T:g} s" + dq_text)
         top.set_xlabel("x [m]")
         top.set_ylabel("y [m]")
-        top.set_aspect("equal", adjustable="datalim")
-        bot.set_title(f"({'cd'[j]}) JTPO power, T = {T:g} s")
+        top.set_aspect("equal", adjustable="box")
+        bot.set_title(f"({'cd'[j]}) JTPO power, T = {T:g} s" + dp_text)
         bot.set_xlabel("slot n")
         bot.set_ylabel("power P[n] [mW]")
         if s:
             bot.set_xlim(0.5, s["T"] / s["dt"] + 0.5)
+            p_max = 10 ** (s["p_max_dbm"] / 10)
+            bot.set_ylim(-0.03 * p_max, 1.08 * p_max)
     _legend_below(fig, axes[0][:1], ncol=len(Ls))
     fig.suptitle("JTPO designs of the " + "/".join(b.upper() for b in sorted(backends_used))
                  + " backend, one shade per blocklength", fontsize=style.FONT_PT)
@@ -328,7 +369,7 @@ def _panels_vs_T(out, cases, made, *, key, series, ylabel, stem, log_y=False, ti
         if len(groups[L]) == 1:
             ax.set_xlim(T_of(groups[L][0]) - 2.5, T_of(groups[L][0]) + 2.5)
         if log_y:
-            ax.set_yscale("log")
+            style.percent_log_axis(ax)
     if not plotted:
         import matplotlib.pyplot as plt
 
@@ -372,9 +413,10 @@ def fig_multistart(out, cases, made):
     for j, (ax, c) in enumerate(zip(axes[0], picked)):
         r = row(c, "jtpo", "nlp")
         vals = np.array([v for v in r["starts"] if v is not None])
-        zero = int(np.sum(vals <= 0.0))
-        pos = vals[vals > 0.0]
         best = r["aesr"]
+        zero = int(np.sum(vals <= ZERO_REL * best))          # AESR 0 (to rounding)
+        low = int(np.sum((vals > ZERO_REL * best) & (vals < ZOOM_REL * best)))
+        pos = vals[vals >= ZOOM_REL * best]
         counts = np.array([1])
         # distinct local optima: equal to 1e-6 relative (the starts converge to ~1e-12)
         if pos.size:
@@ -398,8 +440,9 @@ def fig_multistart(out, cases, made):
         pad = 0.06 * (hi - lo) if hi > lo else 0.01 * hi
         ax.set_xlim(lo - pad, hi + pad)
         ax.set_ylim(0, counts.max() * 1.15)
-        ax.set_title(f"({'abcdef'[j]}) T = {T_of(c):g} s, L = {fmt_L(L_of(c))}\n{len(vals)} starts, "
-                     f"{zero} at AESR 0 (not shown)")
+        hidden = f"{zero} at AESR 0" + (f",\n{low} below {ZOOM_REL:g} \u00d7 the best" if low else "")
+        ax.set_title(f"({'abcdef'[j]}) T = {T_of(c):g} s, L = {fmt_L(L_of(c))}, {len(vals)} starts\n"
+                     f"not shown: {hidden}")
         ax.set_xlabel("AESR [bits/channel use]")
         ax.xaxis.get_major_formatter().set_useOffset(False)
         ax.locator_params(axis="x", nbins=4)

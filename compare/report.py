@@ -36,6 +36,7 @@ FULL_SPEED_FRAC = 0.95   # a move at >= 95 % of v_max dt is "at the maximum spee
 SIMILAR_M = 20.0         # [m] two trajectories "similar": within 2 v_max dt everywhere (paper scale 200 m)
 DIFFERENT_MW = 10.0      # [mW] two power profiles "quite different": 10 % of P_max apart somewhere
 SYMMETRIC_MW = 1.0       # [mW] a power profile "symmetric": P[n] and P[N+1-n] within 1 % of P_max
+SPARE_SLOTS = 2          # a flight is "long" (room to hover) from reach time + 2 slots
 SIGNIFICANT_PCT = 1.0    # [%] a gain we call significant
 PAPER_L = 400.0          # the paper's blocklength for Figs. 2 and 3
 PAPER_T = (60.0, 42.0)   # the paper's flight periods in Figs. 2 and 3 [s]
@@ -102,9 +103,14 @@ def hover_slots(case: dict, r: dict) -> np.ndarray:
 
 
 def reach_time(case: dict) -> float:
-    """Shortest T [s] at which the UAV can fly q_I -> Bob -> q_F at v_max (then it can hover)."""
+    """Shortest T [s] at which the UAV can fly q_I -> Bob -> q_F at v_max."""
     s = case["scenario"]
     return (math.dist(s["q_start"], s["bob"]) + math.dist(s["bob"], s["q_end"])) / s["v_max"]
+
+
+def hover_time(case: dict) -> float:
+    """T [s] from which the UAV reaches Bob with ``SPARE_SLOTS`` slots to spare (room to hover)."""
+    return reach_time(case) + SPARE_SLOTS * case["scenario"]["dt"]
 
 
 def max_distance(a: dict, b: dict) -> tuple[float, int]:
@@ -202,7 +208,7 @@ def claim_similar_trajectories(cases):
 
 
 def claim_long_flight_hovers(cases):
-    cs = [c for c in _figure_cases(cases) if T_of(c) >= reach_time(c)]
+    cs = [c for c in _figure_cases(cases) if T_of(c) >= hover_time(c)]
     meas, flags = [], []
     for c in cs:
         r = design_row(c, "jtpo")
@@ -215,19 +221,19 @@ def claim_long_flight_hovers(cases):
         full = float(np.mean(v[moving] >= FULL_SPEED_FRAC * vmax)) if moving.any() else 0.0
         q = np.asarray(r["trajectory"])
         at = q[h].mean(axis=0) if h.size else None
-        meas.append(f"T = {T_of(c):g} s: {h.size} hover slots"
+        meas.append(f"T = {T_of(c):g} s: {h.size} hover slot{'s' if h.size != 1 else ''}"
                     + (f" at ({at[0]:.1f}, {at[1]:.1f}) m" if at is not None else "")
                     + f", {100 * full:.0f} % of the other moves at >= {100 * FULL_SPEED_FRAC:.0f} % of v_max")
         flags.append(h.size > 0 and full >= 0.9)
-    t_reach = f"{reach_time(cases[0]):.1f}" if cases else "-"
+    t_reach = f"{hover_time(cases[0]):.1f}" if cases else "-"
     return Claim("Fig. 2, 3(b)", "When T is long enough to reach Bob (T = 60 s in the paper), the UAV flies at "
                  "v_max to a point near Bob, hovers there, and flies on at v_max.",
-                 f"JTPO, every T >= {t_reach} s (q_I -> Bob -> q_F at v_max): " + ("; ".join(meas) or "no such T in the run"),
+                 f"JTPO, every T >= {t_reach} s (q_I -> Bob -> q_F at v_max with {SPARE_SLOTS} slots to spare): " + ("; ".join(meas) or "no such T in the run"),
                  _verdict(flags))
 
 
 def claim_hover_beyond_bob(cases):
-    cs = [c for c in _figure_cases(cases) if T_of(c) >= reach_time(c)]
+    cs = [c for c in _figure_cases(cases) if T_of(c) >= hover_time(c)]
     meas, flags = [], []
     for c in cs:
         r = design_row(c, "jtpo")
@@ -280,7 +286,7 @@ def claim_short_flight_no_hover(cases):
 
 
 def claim_power_symmetric(cases):
-    worst, flags = {}, []
+    worst, flags, asym = {}, [], {}
     for c in _figure_cases(cases):
         for s in ("jtpo", "poft", "ftp-inf"):
             r = design_row(c, s)
@@ -289,10 +295,13 @@ def claim_power_symmetric(cases):
                 d = float(np.abs(P - P[::-1]).max())
                 worst[s] = max(worst.get(s, 0.0), d)
                 flags.append(d <= SYMMETRIC_MW)
+                if d > SYMMETRIC_MW:
+                    asym.setdefault(s, []).append(f"{T_of(c):g}")
+    tail = ("; not symmetric: " + "; ".join(f"{k} at T = {', '.join(v)} s" for k, v in asym.items())) if asym else ""
     return Claim("Fig. 3(a), (c)", "The power profiles are symmetric in time (slot n and slot N + 1 - n).",
                  "largest |P[n] - P[N+1-n]| over the T of the run: "
-                 + ", ".join(f"{k} {v:.2f} mW" for k, v in worst.items()) + f" (symmetric: <= {SYMMETRIC_MW:g} mW)",
-                 _verdict(flags))
+                 + ", ".join(f"{k} {v:.2f} mW" for k, v in worst.items()) + f" (symmetric: <= {SYMMETRIC_MW:g} mW)"
+                 + tail, _verdict(flags))
 
 
 def claim_power_differs(cases):
@@ -513,8 +522,16 @@ def write(out: Path, doc: dict) -> Path:
     from .gap import atomic_write
 
     path = Path(out) / "against_paper.md"
-    atomic_write(path, markdown(doc, source=(Path(out) / "gap.json").as_posix()))
+    atomic_write(path, markdown(doc, source=_shown(Path(out) / "gap.json")))
     return path
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it is inside it (README-ready), else as is."""
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return path.as_posix()
 
 
 def replace_section(readme: str, section: str, heading: str = "## Against the paper") -> str:
@@ -538,7 +555,7 @@ def main(argv=None) -> int:
     print(f"wrote {path}")
     if args.readme:
         readme = Path(args.readme)
-        readme.write_text(replace_section(readme.read_text(), markdown(doc, source=src.as_posix())))
+        readme.write_text(replace_section(readme.read_text(), markdown(doc, source=_shown(src))))
         print(f"replaced '## Against the paper' in {readme}")
     return 0
 

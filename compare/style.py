@@ -38,7 +38,9 @@ BACKEND_LINE = {
     "sca": {"linestyle": "--", "marker": "s", "markerfacecolor": "none"},
 }
 BACKEND_LABEL = {"nlp": "NLP", "sca": "SCA"}
-BOUND_LINE = {"color": "black", "linestyle": ":", "linewidth": 1.2, "marker": None}
+# drawing order where curves coincide: the proposed scheme on top, FTP-Inf underneath
+SCHEME_ZORDER = {"jtpo": 2.6, "poft": 2.4, "ftp-inf": 2.2}
+BOUND_LINE = {"color": "black", "linestyle": ":", "linewidth": 1.3, "marker": None, "zorder": 4}
 BOUND_LABEL = "certified bound"
 _OTHER_BACKEND = {"linestyle": "-.", "marker": "^", "markerfacecolor": "none"}
 
@@ -63,10 +65,19 @@ def scheme_label(scheme: str) -> str:
     return SCHEME_LABEL.get(scheme, scheme)
 
 
-def line(scheme: str, backend: str) -> dict:
-    """Keyword arguments of ``Axes.plot`` for one (scheme, backend) series, with its label."""
-    return {"color": SCHEME_COLOR.get(scheme, "0.4"), **BACKEND_LINE.get(backend, _OTHER_BACKEND),
-            "label": f"{scheme_label(scheme)} ({BACKEND_LABEL.get(backend, backend)})"}
+def line(scheme: str, backend: str, n_points: int | None = None, n_marks: int = 8) -> dict:
+    """Keyword arguments of ``Axes.plot`` for one (scheme, backend) series, with its label.
+
+    With ``n_points`` (a long series), about ``n_marks`` markers, at positions staggered per
+    (scheme, backend) so that coinciding curves show every marker."""
+    kw = {"color": SCHEME_COLOR.get(scheme, "0.4"), **BACKEND_LINE.get(backend, _OTHER_BACKEND),
+          "zorder": SCHEME_ZORDER.get(scheme, 2.0) + (0.05 if backend == "sca" else 0.0),
+          "label": f"{scheme_label(scheme)} ({BACKEND_LABEL.get(backend, backend)})"}
+    if n_points:
+        step = max(1, n_points // n_marks)
+        k = list(SCHEME_COLOR).index(scheme) * 2 + (backend == "sca") if scheme in SCHEME_COLOR else 0
+        kw["markevery"] = (k * step // 6 % step, step)
+    return kw
 
 
 def bound_line() -> dict:
@@ -84,6 +95,21 @@ def shade(scheme: str, i: int, n: int) -> str:
     dark = 0.35 * t
     rgb = [(c * (1 - mix) + mix) * (1 - dark) for c in base]
     return mcolors.to_hex(rgb)
+
+
+def percent_log_axis(ax) -> None:
+    """A log y axis in % with plain tick labels (0.1, 1, 10 rather than 10^-1 ...)."""
+    from matplotlib.ticker import FuncFormatter
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:.10g}"))
+
+
+def wrap(text: str, width_in: float) -> str:
+    """``text`` wrapped to a line width of ``width_in`` inches at FONT_PT."""
+    import textwrap
+
+    return textwrap.fill(text, width=max(20, int(width_in * 72 / (0.55 * FONT_PT))))
 
 
 def figure(width: float, height: float, nrows: int = 1, ncols: int = 1, **kw):
