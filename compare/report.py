@@ -188,28 +188,35 @@ def _figure_cases(cases: list[dict]) -> list[dict]:
     return sorted((c for c in cases if L_of(c) == L), key=T_of)
 
 
-def _Ts(cs) -> str:
-    return ", ".join(f"{T_of(c):g}" for c in cs)
+def _span(by_T: dict[float, float], fmt: str, unit: str) -> str:
+    """'lo unit (T = a s) to hi unit (T = b s)' over a {T: value} map, or one value if all agree."""
+    if not by_T:
+        return "-"
+    lo = min(by_T, key=lambda T: (by_T[T], T))
+    hi = max(by_T, key=lambda T: (by_T[T], -T))
+    if len(by_T) == 1 or f"{by_T[lo]:{fmt}}" == f"{by_T[hi]:{fmt}}":
+        only = f" (T = {lo:g} s)" if len(by_T) == 1 else f" (every T)"
+        return f"{by_T[lo]:{fmt}}{unit}{only}"
+    return f"{by_T[lo]:{fmt}}{unit} (T = {lo:g} s) to {by_T[hi]:{fmt}}{unit} (T = {hi:g} s)"
 
 
 def claim_similar_trajectories(cases):
     cs = _figure_cases(cases)
-    meas, flags = [], []
+    dist, flags = {}, []
     for c in cs:
         a, b = design_row(c, "jtpo"), design_row(c, "ftp-inf")
         if a and b:
-            d, n = max_distance(a, b)
-            meas.append(f"T = {T_of(c):g} s: {d:.1f} m")
-            flags.append(d <= SIMILAR_M)
+            dist[T_of(c)] = max_distance(a, b)[0]
+            flags.append(dist[T_of(c)] <= SIMILAR_M)
     L = fmt_L(L_of(cs[0])) if cs else "-"
     return Claim("Fig. 2", "The JTPO trajectories are similar to the FTP-Inf ones.",
-                 f"largest distance between the two at the same slot, L = {L}: " + "; ".join(meas)
-                 + f" (similar: <= {SIMILAR_M:g} m)", _verdict(flags))
+                 f"largest distance between the two at the same slot, L = {L}: {_span(dist, '.1f', ' m')} "
+                 f"(similar: <= {SIMILAR_M:g} m)", _verdict(flags))
 
 
 def claim_long_flight_hovers(cases):
     cs = [c for c in _figure_cases(cases) if T_of(c) >= hover_time(c)]
-    meas, flags = [], []
+    n_hover, full_pct, xs, flags = {}, {}, {}, []
     for c in cs:
         r = design_row(c, "jtpo")
         if not r:
@@ -219,22 +226,21 @@ def claim_long_flight_hovers(cases):
         h = hover_slots(c, r)
         moving = v >= HOVER_FRAC * vmax
         full = float(np.mean(v[moving] >= FULL_SPEED_FRAC * vmax)) if moving.any() else 0.0
-        q = np.asarray(r["trajectory"])
-        at = q[h].mean(axis=0) if h.size else None
-        meas.append(f"T = {T_of(c):g} s: {h.size} hover slot{'s' if h.size != 1 else ''}"
-                    + (f" at ({at[0]:.1f}, {at[1]:.1f}) m" if at is not None else "")
-                    + f", {100 * full:.0f} % of the other moves at >= {100 * FULL_SPEED_FRAC:.0f} % of v_max")
+        n_hover[T_of(c)] = h.size
+        full_pct[T_of(c)] = 100 * full
         flags.append(h.size > 0 and full >= 0.9)
-    t_reach = f"{hover_time(cases[0]):.1f}" if cases else "-"
+    t_hover = f"{hover_time(cases[0]):.1f}" if cases else "-"
+    meas = (f"JTPO, every T >= {t_hover} s (time to fly q_I -> Bob -> q_F at v_max, plus {SPARE_SLOTS} slots): "
+            f"hover slots {_span(n_hover, 'd', '')}; of the other moves, {_span(full_pct, '.0f', ' %')} at >= "
+            f"{100 * FULL_SPEED_FRAC:.0f} % of v_max (the rest: the slowing moves into and out of the hover point)"
+            if n_hover else "no such T in the run")
     return Claim("Fig. 2, 3(b)", "When T is long enough to reach Bob (T = 60 s in the paper), the UAV flies at "
-                 "v_max to a point near Bob, hovers there, and flies on at v_max.",
-                 f"JTPO, every T >= {t_reach} s (q_I -> Bob -> q_F at v_max with {SPARE_SLOTS} slots to spare): " + ("; ".join(meas) or "no such T in the run"),
-                 _verdict(flags))
+                 "v_max to a point near Bob, hovers there, and flies on at v_max.", meas, _verdict(flags))
 
 
 def claim_hover_beyond_bob(cases):
     cs = [c for c in _figure_cases(cases) if T_of(c) >= hover_time(c)]
-    meas, flags = [], []
+    beyond, off_axis, flags = {}, {}, []
     for c in cs:
         r = design_row(c, "jtpo")
         h = hover_slots(c, r) if r else np.array([])
@@ -243,16 +249,20 @@ def claim_hover_beyond_bob(cases):
         s = c["scenario"]
         at = np.asarray(r["trajectory"])[h].mean(axis=0)
         bob, eve = np.asarray(s["bob"]), np.asarray(s["eve"])
-        side = float(np.dot(at - bob, (eve - bob) / np.linalg.norm(eve - bob)))
-        meas.append(f"T = {T_of(c):g} s: {np.linalg.norm(at - bob):.1f} m from Bob, {-side:.1f} m beyond Bob "
-                    f"away from Eve")
+        u = (eve - bob) / np.linalg.norm(eve - bob)
+        side = float(np.dot(at - bob, u))
+        beyond[T_of(c)] = -side
+        d = at - bob
+        off_axis[T_of(c)] = float(abs(u[0] * d[1] - u[1] * d[0]))
         flags.append(side < 0)
+    meas = (f"JTPO hover point {_span(beyond, '.1f', ' m')} beyond Bob on the far side from Eve, "
+            f"{max(off_axis.values()):.1f} m at most off the Eve-Bob line" if beyond else "no hovering design in the run")
     return Claim("Fig. 2", "The hover point is near Bob, on the side away from Eve (a trade-off between Bob's "
-                 "rate and Eve's).", "JTPO: " + ("; ".join(meas) or "no hovering design in the run"), _verdict(flags))
+                 "rate and Eve's).", meas, _verdict(flags))
 
 
 def claim_farther_from_eve(cases):
-    meas, flags = [], []
+    more, flags = {"jtpo": {}, "ftp-inf": {}}, []
     for c in _figure_cases(cases):
         eve = np.asarray(c["scenario"]["eve"])
         mean_d = {}
@@ -260,11 +270,15 @@ def claim_farther_from_eve(cases):
             r = design_row(c, s)
             if r:
                 mean_d[s] = float(np.linalg.norm(np.asarray(r["trajectory"]) - eve, axis=1).mean())
-        if "poft" in mean_d and len(mean_d) > 1:
-            meas.append(f"T = {T_of(c):g} s: " + ", ".join(f"{k} {v:.1f} m" for k, v in mean_d.items()))
-            flags.append(all(v > mean_d["poft"] for k, v in mean_d.items() if k != "poft"))
+        if "poft" in mean_d:
+            for s in ("jtpo", "ftp-inf"):
+                if s in mean_d:
+                    more[s][T_of(c)] = mean_d[s] - mean_d["poft"]
+                    flags.append(mean_d[s] > mean_d["poft"])
+    meas = "; ".join(f"{LABEL[s]} {_span(v, '+.1f', ' m')}" for s, v in more.items() if v)
     return Claim("Fig. 2", "The JTPO and FTP-Inf trajectories stay farther from Eve than POFT's line-segment "
-                 "trajectory.", "mean distance to Eve over the slots: " + "; ".join(meas), _verdict(flags))
+                 "trajectory.", "mean distance to Eve over the slots, minus POFT's: " + (meas or "-"),
+                 _verdict(flags))
 
 
 def claim_short_flight_no_hover(cases):
@@ -305,33 +319,34 @@ def claim_power_symmetric(cases):
 
 
 def claim_power_differs(cases):
-    meas, flags = [], []
+    dp, dq, flags = {}, {}, []
     for c in _figure_cases(cases):
         a, b = design_row(c, "jtpo"), design_row(c, "ftp-inf")
         if a and b:
-            dp, n = max_power_diff(a, b)
-            dq, _ = max_distance(a, b)
-            meas.append(f"T = {T_of(c):g} s: {dp:.0f} mW (slot {n + 1}; trajectories within {dq:.1f} m)")
-            flags.append(dp >= DIFFERENT_MW)
+            dp[T_of(c)] = max_power_diff(a, b)[0]
+            dq[T_of(c)] = max_distance(a, b)[0]
+            flags.append(dp[T_of(c)] >= DIFFERENT_MW)
+    meas = (f"largest |P_JTPO[n] - P_FTP-Inf[n]|: {_span(dp, '.0f', ' mW')}, while the trajectories stay within "
+            f"{max(dq.values()):.1f} m (quite different: >= {DIFFERENT_MW:g} mW)" if dp else "-")
     return Claim("Fig. 3(a), (c)", "JTPO's power is quite different from FTP-Inf's although their trajectories "
-                 "are similar.", "largest |P_JTPO[n] - P_FTP-Inf[n]|: " + "; ".join(meas)
-                 + f" (quite different: >= {DIFFERENT_MW:g} mW)", _verdict(flags))
+                 "are similar.", meas, _verdict(flags))
 
 
 def claim_start_later(cases):
-    meas, flags = [], []
+    first, flags = {}, []
     for c in _figure_cases(cases):
-        first = {}
+        f = {}
         for s in ("jtpo", "poft", "ftp-inf"):
             r = design_row(c, s)
             if r and r.get("active_first") is not None:
-                first[s] = r["active_first"] + 1
-        if "ftp-inf" in first and len(first) > 1:
-            meas.append(f"T = {T_of(c):g} s: " + ", ".join(f"{k} {v}" for k, v in first.items()))
-            flags.append(all(v > first["ftp-inf"] for k, v in first.items() if k != "ftp-inf"))
+                f[s] = r["active_first"] + 1
+                first.setdefault(s, {})[T_of(c)] = f[s]
+        if "ftp-inf" in f and len(f) > 1:
+            flags.append(all(v > f["ftp-inf"] for k, v in f.items() if k != "ftp-inf"))
+    meas = "first transmitting slot (1-based): " + "; ".join(
+        f"{LABEL[s]} {_span(v, 'd', '')}" for s, v in first.items())
     return Claim("Fig. 3(a), (c)", "JTPO and POFT start transmitting later than FTP-Inf (the finite-blocklength "
-                 "penalty makes a positive rate harder to reach).", "first transmitting slot (1-based): "
-                 + "; ".join(meas), _verdict(flags))
+                 "penalty makes a positive rate harder to reach).", meas, _verdict(flags))
 
 
 def claim_power_follows_bob(cases):
@@ -389,8 +404,10 @@ def claim_significant(cases):
         for b in _backends(cases):
             g = gains(cases, bench, b)
             if g:
-                k = sum(v >= SIGNIFICANT_PCT for v in g.values())
-                meas.append(f"over {bench} ({b.upper()}): {k} of {len(g)} cases")
+                big = sorted(k for k, v in g.items() if v >= SIGNIFICANT_PCT)
+                Ts = sorted({T for T, _ in big})
+                where = f" (T = {', '.join(f'{T:g}' for T in Ts)} s)" if big and len(Ts) <= 4 else ""
+                meas.append(f"over {LABEL[bench]} ({b.upper()}): {len(big)} of {len(g)} cases{where}")
                 flags += [v >= SIGNIFICANT_PCT for v in g.values()]
     # which gains a solver's shortfall could explain: JTPO's certified gap is the most it can be below optimum
     cg = [r["certified_gap"] for c in cases for r in c["rows"]
@@ -446,7 +463,7 @@ def claim_ftpinf_gap_shrinks_with_L(cases):
 
 def claim_blocklength_effect(cases):
     Ls = sorted({L_of(c) for c in cases})
-    meas, flags = [], []
+    dq, dp, flags = {}, {}, []
     if len(Ls) >= 2:
         for T in sorted({T_of(c) for c in cases}):
             des = {L_of(c): design_row(c, "jtpo") for c in cases if T_of(c) == T}
@@ -454,13 +471,12 @@ def claim_blocklength_effect(cases):
             if len(des) < 2:
                 continue
             pairs = [(a, b) for a in des for b in des if a < b]
-            dq = max(max_distance(des[a], des[b])[0] for a, b in pairs)
-            dp = max(max_power_diff(des[a], des[b])[0] for a, b in pairs)
-            meas.append((T, dq, dp))
-            flags.append(dq <= SIMILAR_M and dp >= DIFFERENT_MW)
-    text = (f"over T = {_range([m[0] for m in meas], ' s', 'g')}, between L = "
-            + ", ".join(fmt_L(L) for L in Ls) + f": trajectories at most {_range([m[1] for m in meas], ' m', '.1f')} apart, "
-            f"powers up to {_range([m[2] for m in meas], ' mW', '.0f')} apart (fig5)") if meas else "needs two L values in the run"
+            dq[T] = max(max_distance(des[a], des[b])[0] for a, b in pairs)
+            dp[T] = max(max_power_diff(des[a], des[b])[0] for a, b in pairs)
+            flags.append(dq[T] <= SIMILAR_M and dp[T] >= DIFFERENT_MW)
+    text = (f"JTPO designs for L = {', '.join(fmt_L(L) for L in Ls)} at the same T: trajectories at most "
+            f"{_span(dq, '.1f', ' m')} apart, powers up to {_span(dp, '.0f', ' mW')} apart (fig5)"
+            if dq else "needs two L values in the run")
     return Claim("Fig. 3 (our reading)", "The blocklength changes the power much more than the trajectory "
                  "(JTPO vs FTP-Inf: similar paths, different powers; the same between finite L).",
                  text, _verdict(flags))

@@ -7,8 +7,11 @@ import pytest
 
 from compare import gap
 
-EXPECTED_FIGURES = {"fig2_trajectories.png", "fig3_power_speed.png", "fig4_aesr_vs_T.png",
-                    "gap_vs_T.png", "certified_gap_vs_T.png", "multistart.png"}
+FIGURE_STEMS = ("fig2_trajectories", "fig3_power_speed", "fig4_aesr_vs_T", "fig5_blocklength_effect",
+                "gap_vs_T", "certified_gap_vs_T", "multistart")
+ALL_FIGURES = {f"{stem}.{ext}" for stem in FIGURE_STEMS for ext in ("png", "pdf")}
+# one L: every figure but fig5, which compares blocklengths
+EXPECTED_FIGURES = {name for name in ALL_FIGURES if not name.startswith("fig5")}
 
 
 def test_tiny_study_writes_every_file(tmp_path, capsys):
@@ -37,7 +40,10 @@ def test_tiny_study_writes_every_file(tmp_path, capsys):
     assert "casadi" in doc["provenance"]["versions"]
     assert doc["cases"][0]["scenario"]["T"] == 42.0
     assert "| T [s] |" in (out / "gap.md").read_text()
-    assert "jtpo" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "jtpo" in printed
+    assert "figures not drawn: blocklength_effect: needs two or more L values" in printed  # said, not silent
+    assert (out / "against_paper.md").read_text().startswith("## Against the paper")
     assert not list(out.glob(".*tmp*"))  # no temporary files left behind
 
 
@@ -122,3 +128,121 @@ def test_dask_cluster_gives_the_same_results(tmp_path):
                 for r in csv.DictReader((path / "gap.csv").open())]
 
     assert values(local) == values(remote)
+
+
+@pytest.fixture(scope="module")
+def two_L_study(tmp_path_factory):
+    """A small study away from the paper's cases: T = 50 s, L = 100 and 1000, 2 starts."""
+    out = tmp_path_factory.mktemp("two_L")
+    assert gap.main(["--T", "50", "--L", "100", "1000", "--starts", "2", "--workers", "2", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.slow  # about 26 s on 2 busy cores: a 2-case study, then a replot
+def test_every_figure_for_a_non_default_selection(two_L_study, capsys):
+    out = two_L_study
+    assert ALL_FIGURES <= {p.name for p in out.iterdir()}
+    for name in ALL_FIGURES:
+        assert (out / name).stat().st_size > 1000, name
+    assert (out / "fig2_trajectories.pdf").read_bytes().startswith(b"%PDF")
+    # --replot redraws everything from gap.json alone, without solving
+    for name in ALL_FIGURES | {"against_paper.md"}:
+        (out / name).unlink()
+    assert gap.main(["--replot", str(out)]) == 0
+    assert ALL_FIGURES | {"against_paper.md"} <= {p.name for p in out.iterdir()}
+    assert "figures not drawn" not in capsys.readouterr().out
+
+
+@pytest.mark.slow  # shares the study of the test above
+def test_figures_print_size_and_fonts(two_L_study):
+    from PIL import Image
+
+    from compare import style
+
+    for stem in FIGURE_STEMS:
+        w, h = Image.open(two_L_study / f"{stem}.png").size
+        width_in = w / style.DPI
+        assert min(abs(width_in - style.ONE_COLUMN), abs(width_in - style.TWO_COLUMN)) < 0.02, (stem, width_in)
+    assert style.RC["font.size"] >= 8 and all(v >= 8 for k, v in style.RC.items() if k.endswith("size")
+                                              and isinstance(v, (int, float)) and "marker" not in k)
+
+
+def test_replot_without_a_study(tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        gap.main(["--replot", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+# ----------------------------------------------------------------------------------
+# the report against the paper decides from the data, not from typed-in numbers
+# ----------------------------------------------------------------------------------
+def _case(T, L, aesr, designs=None, bound=None):
+    """A synthetic case record: ``aesr`` maps (scheme, backend) to a value; ``designs`` maps a
+    scheme to (trajectory, power) for its NLP row."""
+    from nlpsec import Scenario
+
+    rows = []
+    for (scheme, backend), value in aesr.items():
+        q, P = (designs or {}).get(scheme, (None, None)) if backend == "nlp" else (None, None)
+        rows.append({"scheme": scheme, "backend": backend, "aesr": value, "status": "optimal",
+                     "trajectory": q, "power": P, "starts": [], "active_first": None, "active_last": None,
+                     "certified_gap": None if bound is None else 100 * (bound - value) / bound})
+    return {"scenario": Scenario.paper(T=T, L=L).to_dict(), "rows": rows,
+            "bound": None if bound is None else {"value": bound}}
+
+
+def _aesr(jtpo, poft, ftp):
+    return {("jtpo", "nlp"): jtpo, ("poft", "nlp"): poft, ("ftp-inf", "nlp"): ftp}
+
+
+def test_report_verdicts_follow_the_table():
+    from compare import report
+
+    good = [_case(50, 400, _aesr(1.10, 1.05, 1.00)), _case(60, 400, _aesr(1.20, 1.15, 1.10))]
+    assert report.claim_outperforms(good, "poft").verdict == "holds"
+    assert report.claim_outperforms(good, "ftp-inf").verdict == "holds"
+    assert report.claim_rises_with(good, "T").verdict == "holds"
+    assert report.claim_significant(good).verdict == "holds"  # every gain >= 1 %
+    assert "4.35 to 4.76 %" in report.claim_outperforms(good, "poft").measured  # 1.20/1.15, 1.10/1.05
+
+    mixed = [_case(50, 400, _aesr(1.10, 1.12, 1.00)), _case(60, 400, _aesr(1.09, 1.15, 1.10))]
+    assert report.claim_outperforms(mixed, "poft").verdict == "does not hold"
+    assert report.claim_outperforms(mixed, "ftp-inf").verdict == "partly"  # 60 s: 1.09 < 1.10
+    assert report.claim_rises_with(mixed, "T").verdict == "partly"          # JTPO falls from 50 to 60 s
+
+    tiny = [_case(50, 400, _aesr(1.001, 1.0, 1.0))]
+    assert report.claim_significant(tiny).verdict == "does not hold"
+    # the markdown is README-ready: one heading, a table with a row per claim
+    md = report.markdown({"cases": good, "provenance": {"command": "python -m compare.gap"}})
+    assert md.startswith("## Against the paper\n") and md.count("\n## ") == 0
+    assert md.count("| **") == len(report.claims(good))
+
+
+def test_report_blocklength_effect_from_designs():
+    import numpy as np
+
+    from compare import report
+
+    N = 50
+    q = np.column_stack([np.linspace(200, 0, N), np.linspace(100, -100, N)])
+    P = np.full(N, 0.05)
+
+    def study(shift_m, dP_w):
+        return [_case(50, 100, _aesr(1.0, 0.9, 0.8), {"jtpo": (q.tolist(), P.tolist())}),
+                _case(50, 1000, _aesr(1.2, 1.1, 1.0), {"jtpo": ((q + [0.0, shift_m]).tolist(), (P + dP_w).tolist())})]
+
+    c = report.claim_blocklength_effect(study(1.5, 0.040))
+    assert c.verdict == "holds" and "1.5 m" in c.measured and "40 mW" in c.measured
+    assert report.claim_blocklength_effect(study(30.0, 0.040)).verdict == "does not hold"  # paths 30 m apart
+    assert report.claim_blocklength_effect(study(1.5, 0.001)).verdict == "does not hold"   # powers 1 mW apart
+    assert report.claim_blocklength_effect(study(1.5, 0.040)[:1]).verdict == "not measured"  # one L
+
+
+def test_readme_section_is_replaced_in_place():
+    from compare import report
+
+    readme = "# x\n\n## Results\n\nold\n\n## Against the paper\n\nstale\n\n## Layout\n\nkeep\n"
+    new = report.replace_section(readme, "## Against the paper\n\nfresh\n")
+    assert "stale" not in new and "fresh" in new and new.index("fresh") < new.index("## Layout")
+    assert new.endswith("## Layout\n\nkeep\n")
+    assert report.replace_section("# x\n", "## Against the paper\n\nfresh\n").endswith("fresh\n")
