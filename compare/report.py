@@ -525,12 +525,22 @@ def markdown(doc: dict, source: str = "results/gap.json", heading: str = "## Aga
            f"(the best found) at L = {fmt_L(L_of(nearest(cases, PAPER_T[0], PAPER_L))) if cases else '-'}; "
            f"a hover slot moves less than {100 * HOVER_FRAC:g} % of v_max dt. The paper gives no numbers, "
            "only figures, so a verdict says whether the shape of the claim holds in our data.", "",
+           _tally(cl), "",
            "| where | claim | measured | verdict |", "|---|---|---|---|"]
     cell = lambda t: t.replace("|", "\\|")  # noqa: E731  (a bar inside a cell would end it)
     out += [f"| {cell(c.where)} | {cell(c.claim)} | {cell(c.measured)} | **{c.verdict}** |" for c in cl]
     out += ["", "JTPO's AESR gain over each benchmark, 100 (AESR_JTPO - AESR_bench) / AESR_bench, same backend:", "",
             gains_table(cases).rstrip("\n"), ""]
     return "\n".join(out) + "\n"
+
+
+def _tally(cl: list[Claim]) -> str:
+    """One sentence: how many claims hold, and which do not fully."""
+    n = {v: sum(c.verdict == v for c in cl) for v in VERDICTS}
+    plural = {"holds": "hold", "partly": "hold partly", "does not hold": "do not hold", "not measured": "not measured"}
+    head = f"Of {len(cl)} claims, " + ", ".join(f"{n[v]} {plural[v]}" for v in VERDICTS if n[v]) + "."
+    other = [f"{c.claim.rstrip('.')} ({c.verdict})" for c in cl if c.verdict != "holds"]
+    return head + (" Not fully: " + "; ".join(other) + "." if other else "")
 
 
 def write(out: Path, doc: dict) -> Path:

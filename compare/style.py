@@ -125,7 +125,8 @@ def save(fig, out: Path, stem: str, made: list) -> None:
         fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{stem}.", suffix=f".tmp.{ext}")
         os.close(fd)
         try:
-            fig.savefig(tmp, format=ext, dpi=DPI)
+            # no creation date in the PDF, so a replot of the same data is the same file
+            fig.savefig(tmp, format=ext, dpi=DPI, metadata={"CreationDate": None} if ext == "pdf" else None)
             os.chmod(tmp, 0o644)
             os.replace(tmp, out / f"{stem}.{ext}")
         except BaseException:
