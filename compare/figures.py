@@ -42,7 +42,8 @@ def _pick(cases, wanted):
         if c is None:
             continue
         if (T_of(c), L_of(c)) != (T, L):
-            subs.append(f"({T:g} s, {fmt_L(L)}) \u2192 ({T_of(c):g} s, {fmt_L(L_of(c))})")
+            # no-break spaces: a wrapped note never splits a (T, L) pair
+            subs.append(f"({T:g}\u00a0s,\u00a0{fmt_L(L)})\u00a0\u2192 ({T_of(c):g}\u00a0s,\u00a0{fmt_L(L_of(c))})")
         if c not in picked:
             picked.append(c)
     note = ("the paper's (T, L) not in this study, nearest shown: " + "; ".join(subs)) if subs else ""
@@ -382,7 +383,8 @@ def _panels_vs_T(out, cases, made, *, key, series, ylabel, stem, log_y=False, ti
         import matplotlib.pyplot as plt
 
         plt.close(fig)
-        raise Skip(f"no {key} values (needs both backends" + (" and the bound)" if "certified" in key else ")"))
+        raise Skip(f"no {key} values (" + ("needs the certified bound: run without --no-bound)" if "certified" in key
+                                          else "needs both backends, nlp and sca)"))
     axes[0][0].set_ylabel(ylabel)
     if title:
         fig.suptitle(title, fontsize=style.FONT_PT)
@@ -480,5 +482,5 @@ def make_all(out: Path, cases: list[dict], geo_cases: list[dict] = ()) -> tuple[
             fn(out, cases, made)
         except Skip as exc:
             skipped.append(f"{fn.__name__.removeprefix('fig_')}: {exc}")
-            log.warning("figure %s skipped: %s", fn.__name__, exc)
+            log.debug("figure %s skipped: %s", fn.__name__, exc)
     return made, skipped
