@@ -83,6 +83,8 @@ def _legend_below(fig, axes, ncol=3, extra=()):
 
     idx = sorted(range(len(labels)), key=rank)
     handles, labels = [handles[i] for i in idx], [labels[i] for i in idx]
+    if fig.get_figwidth() < 0.5 * (style.ONE_COLUMN + style.TWO_COLUMN):
+        ncol = min(ncol, 2)  # one column: two entries a row fit at 8 pt
     fig.legend(handles, labels, loc="outside lower center", ncol=ncol)
 
 
@@ -106,7 +108,9 @@ def fig_trajectories(out, cases, made):
     if not picked:
         raise Skip("no case")
     n = len(picked)
-    fig, axes = style.figure(style.TWO_COLUMN if n > 1 else style.ONE_COLUMN, 2.75, 1, n, layout="constrained")
+    # one column: the legend takes two entries a row, so the figure is taller
+    fig, axes = style.figure(style.TWO_COLUMN if n > 1 else style.ONE_COLUMN, 2.75 if n > 1 else 3.5, 1, n,
+                             layout="constrained")
     for k, (ax, c) in enumerate(zip(axes[0], picked)):
         s = c["scenario"]
         bob = s["bob"]
@@ -145,7 +149,8 @@ def fig_trajectories(out, cases, made):
                 ins.plot(q[h, 0], q[h, 1], **dot)
                 ax.plot(q[h, 0], q[h, 1], **{**dot, "ms": 3})
                 if backend == "nlp" or row(c, scheme, "nlp") is None:
-                    texts.append(f"{style.scheme_label(scheme)} {h.size} at ({q[h, 0].mean():.0f}, {q[h, 1].mean():.0f})")
+                    x, y = q[h].mean(axis=0)
+                    texts.append(f"{style.scheme_label(scheme)} {h.size} at ({x:.0f}, {y:.0f})")
         _people(ins, s, ms=7)
         # centred between Bob and JTPO's closest approach, wide enough to hold both
         near = next((q for sch, _, q, _, _ in reversed(lines) if sch == "jtpo"), None)
@@ -190,8 +195,8 @@ def fig_power_speed(out, cases, made):
     letters = iter("abcdefgh")
     for i, c in enumerate(picked):
         s = c["scenario"]
-        p_max, p_bar = 10 ** (s["p_max_dbm"] / 10), None  # [mW]
-        p_bar = p_max / 2 if s.get("p_avg_dbm") is None else 10 ** (s["p_avg_dbm"] / 10)
+        p_max = 10 ** (s["p_max_dbm"] / 10)  # [mW]
+        p_bar = p_max / 2 if s.get("p_avg_dbm") is None else 10 ** (s["p_avg_dbm"] / 10)  # [mW], Scenario.p_avg
         axp, axv = axes[i]
         for scheme in SCHEMES:
             for backend in ("nlp", "sca"):
@@ -257,7 +262,7 @@ def fig_aesr_vs_T(out, cases, made):
         bot.set_xlabel("flight period T [s]")
         if len(g) == 1:
             top.set_xlim(T_of(g[0]) - 2.5, T_of(g[0]) + 2.5)
-    axes[0][0].set_ylabel("AESR [bits/channel use]")
+    axes[0][0].set_ylabel("AESR\n[bits/channel use]")
     axes[1][0].set_ylabel("below the bound [%]\n(bound - AESR) / bound")
     if not has_bound:
         for ax in axes[1]:
@@ -445,7 +450,7 @@ def fig_multistart(out, cases, made):
             lo, hi = min(lo, sca["aesr"]), max(hi, sca["aesr"])
         bound = (c.get("bound") or {}).get("value")
         if bound is not None:
-            ax.axvline(bound, **{**style.BOUND_LINE, "label": style.BOUND_LABEL})
+            ax.axvline(bound, **{**style.BOUND_LINE, "marker": None, "label": style.BOUND_LABEL})
             hi = max(hi, bound)
         pad = 0.06 * (hi - lo) if hi > lo else 0.01 * hi
         ax.set_xlim(lo - pad, hi + pad)

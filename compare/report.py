@@ -256,7 +256,8 @@ def claim_hover_beyond_bob(cases):
         off_axis[T_of(c)] = float(abs(u[0] * d[1] - u[1] * d[0]))
         flags.append(side < 0)
     meas = (f"JTPO hover point {_span(beyond, '.1f', ' m')} beyond Bob on the far side from Eve, "
-            f"{max(off_axis.values()):.1f} m at most off the Eve-Bob line" if beyond else "no hovering design in the run")
+            f"{max(off_axis.values()):.1f} m at most off the Eve-Bob line"
+            if beyond else "no hovering design in the run")
     return Claim("Fig. 2", "The hover point is near Bob, on the side away from Eve (a trade-off between Bob's "
                  "rate and Eve's).", meas, _verdict(flags))
 

@@ -40,7 +40,7 @@ BACKEND_LINE = {
 BACKEND_LABEL = {"nlp": "NLP", "sca": "SCA"}
 # drawing order where curves coincide: the proposed scheme on top, FTP-Inf underneath
 SCHEME_ZORDER = {"jtpo": 2.6, "poft": 2.4, "ftp-inf": 2.2}
-BOUND_LINE = {"color": "black", "linestyle": ":", "linewidth": 1.3, "marker": None, "zorder": 4}
+BOUND_LINE = {"color": "black", "linestyle": ":", "linewidth": 1.3, "marker": "_", "markersize": 7, "zorder": 4}
 BOUND_LABEL = "certified bound"
 _OTHER_BACKEND = {"linestyle": "-.", "marker": "^", "markerfacecolor": "none"}
 
