@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from . import style
-from .report import (L_of, T_of, design_row, fmt_L, hover_slots, max_distance, max_power_diff, nearest,
-                     row, speeds)
+from .report import (L_of, T_of, backends_in, design_row, fmt_L, hover_slots, max_distance, max_power_diff,
+                     nearest, row, speeds)
 
 log = logging.getLogger("compare.figures")
 
@@ -122,7 +122,7 @@ def fig_trajectories(out, cases, made):
         ys = [p[1] for p in (s["bob"], s["eve"], s["q_start"], s["q_end"])]
         lines = []
         for scheme in ("ftp-inf", "poft", "jtpo"):
-            for backend in ("nlp", "sca"):
+            for backend in backends_in([c]):
                 r = row(c, scheme, backend)
                 if r is None or r.get("trajectory") is None:
                     continue
@@ -199,7 +199,7 @@ def fig_power_speed(out, cases, made):
         p_bar = p_max / 2 if s.get("p_avg_dbm") is None else 10 ** (s["p_avg_dbm"] / 10)  # [mW], Scenario.p_avg
         axp, axv = axes[i]
         for scheme in SCHEMES:
-            for backend in ("nlp", "sca"):
+            for backend in backends_in([c]):
                 r = row(c, scheme, backend)
                 if r is None or r.get("power") is None:
                     continue
@@ -246,7 +246,7 @@ def fig_aesr_vs_T(out, cases, made):
         top, bot = axes[0][j], axes[1][j]
         g = groups[L]
         for scheme in SCHEMES:
-            for backend in ("nlp", "sca"):
+            for backend in backends_in(g):
                 t, a = _series(g, scheme, backend)
                 if t:
                     top.plot(t, a, **style.line(scheme, backend))

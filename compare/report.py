@@ -379,14 +379,15 @@ def gains(cases: list[dict], bench: str, backend: str) -> dict[tuple[float, floa
     return out
 
 
-def _backends(cases) -> list[str]:
+def backends_in(cases) -> list[str]:
+    """The backends with a design in ``cases``: nlp, sca, then any other (e.g. a global one) by name."""
     found = {r["backend"] for c in cases for r in c["rows"] if r.get("aesr") is not None}
     return [b for b in ("nlp", "sca") if b in found] + sorted(found - {"nlp", "sca"})
 
 
 def claim_outperforms(cases, bench):
     meas, flags = [], []
-    for b in _backends(cases):
+    for b in backends_in(cases):
         g = gains(cases, bench, b)
         for L in sorted({k[1] for k in g}):
             vals = [v for k, v in g.items() if k[1] == L]
@@ -402,7 +403,7 @@ def claim_outperforms(cases, bench):
 def claim_significant(cases):
     meas, flags = [], []
     for bench in BENCHMARKS:
-        for b in _backends(cases):
+        for b in backends_in(cases):
             g = gains(cases, bench, b)
             if g:
                 big = sorted(k for k, v in g.items() if v >= SIGNIFICANT_PCT)
@@ -422,7 +423,7 @@ def claim_rises_with(cases, axis):
     """AESR of every scheme rises with T (axis 'T', at each L) or with L (axis 'L', at each T)."""
     n_ok = n = 0
     bad = []
-    for b in _backends(cases):
+    for b in backends_in(cases):
         for s in ("jtpo", "poft", "ftp-inf"):
             pts = {}
             for c in cases:
@@ -449,7 +450,7 @@ def claim_rises_with(cases, axis):
 
 def claim_ftpinf_gap_shrinks_with_L(cases):
     meas, flags = [], []
-    for b in _backends(cases):
+    for b in backends_in(cases):
         g = gains(cases, "ftp-inf", b)
         Ls = sorted({k[1] for k in g})
         if len(Ls) < 2:
@@ -498,7 +499,7 @@ def claims(cases: list[dict]) -> list[Claim]:
 
 def gains_table(cases: list[dict]) -> str:
     """Markdown table: JTPO's gain over each benchmark per T and L, one column per backend."""
-    bks = _backends(cases)
+    bks = backends_in(cases)
     cols = [(bench, b) for bench in BENCHMARKS for b in bks]
     g = {col: gains(cases, *col) for col in cols}
     keys = sorted({k for d in g.values() for k in d}, key=lambda k: (k[1], k[0]))
