@@ -523,10 +523,12 @@ def markdown(doc: dict, source: str = "results/gap.json", heading: str = "## Aga
            f"(`{prov.get('command', '?').strip()}`, commit {str(prov.get('git_commit'))[:7]}, "
            f"{prov.get('starts', '?')} NLP starts; T = {', '.join(f'{t:g}' for t in Ts)} s, "
            f"L = {', '.join(fmt_L(L) for L in Ls)}). Each claim of the paper's Section IV in our words, what we "
-           "measure for it and whether it holds. Trajectory and power claims use the JTPO design of the NLP "
-           f"(the best found) at L = {fmt_L(L_of(nearest(cases, PAPER_T[0], PAPER_L))) if cases else '-'}; "
-           f"a hover slot moves less than {100 * HOVER_FRAC:g} % of v_max dt. The paper gives no numbers, "
-           "only figures, so a verdict says whether the shape of the claim holds in our data.", "",
+           "measure for it and whether it holds. The trajectory and power claims (Figs. 2, 3) use each scheme's "
+           "NLP design (the best found; SCA where there is none) at "
+           f"L = {fmt_L(L_of(nearest(cases, PAPER_T[0], PAPER_L))) if cases else '-'} and every T; a hover slot "
+           f"moves less than {100 * HOVER_FRAC:g} % of v_max dt. The AESR claims (Fig. 4) compare schemes within "
+           "one backend. The paper gives no numbers, only figures, so a verdict says whether the shape of the "
+           "claim holds in our data; the thresholds that decide it are named in each row.", "",
            _tally(cl), "",
            "| where | claim | measured | verdict |", "|---|---|---|---|"]
     cell = lambda t: t.replace("|", "\\|")  # noqa: E731  (a bar inside a cell would end it)
