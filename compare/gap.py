@@ -98,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="log progress on stderr (DEBUG for the nlpsec and compare loggers)")
+    p.add_argument("--replot", metavar="DIR", default=None,
+                   help="solve nothing: redraw every figure and against_paper.md from DIR/gap.json, into DIR")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
 
@@ -489,10 +491,45 @@ def output_dir(args, Ts, Ls) -> Path:
     return DEFAULT_OUT if default else QUICK_OUT
 
 
+def render(out: Path, doc: dict, figures_too: bool = True) -> None:
+    """Figures (``compare.figures``) and the report against the paper (``compare.report``)
+    of one study, ``doc`` in the form of gap.json, written into ``out``."""
+    from . import report
+
+    cases, geo_cases = doc.get("cases", []), doc.get("geometries", [])
+    for c in cases + geo_cases:
+        add_gaps(c)
+    if figures_too:
+        from . import figures
+
+        made, skipped = figures.make_all(out, cases, geo_cases)
+        stats = geometry_stats(geo_cases)
+        if stats:
+            from .figures_geometry import fig_geometries_cdf
+
+            made += fig_geometries_cdf(out, stats)
+        print(f"figures: {', '.join(made)}")
+        if skipped:
+            print(f"figures not drawn: {'; '.join(skipped)}")
+    print(f"report against the paper: {report.write(out, doc)}")
+
+
+def replot(parser, directory: str) -> int:
+    src = Path(directory) / "gap.json"
+    try:
+        doc = json.loads(src.read_text())
+    except (OSError, ValueError) as exc:
+        parser.error(f"--replot {directory}: cannot read {src} ({exc})")
+    render(Path(directory), doc)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.verbose, app="compare")
+    if args.replot:
+        return replot(parser, args.replot)
     if args.quick:
         Ts, Ls = args.T or QUICK_T, args.L or QUICK_L
         if "--starts" not in (argv if argv is not None else sys.argv[1:]):
@@ -560,20 +597,8 @@ def run_study(args, out: Path, tasks: list[dict], n_cases: int, meta: dict) -> i
             line += (f" {backend} certified gap median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %, "
                      f"within 1 % on {100 * cg['within_1pct']:.0f} %;")
         print(line)
-    if not args.no_figures:
-        from . import figures
-
-        for c in cases + geo_cases:
-            add_gaps(c)
-        # the paper's figures show the nlp and sca backends (the global design is the nlp
-        # one or better, and its value is in the tables)
-        paper_cases = [dict(c, rows=[r for r in c["rows"] if r["backend"] in ("nlp", "sca")]) for c in cases]
-        made = figures.make_all(out, paper_cases, geo_cases)
-        if stats:
-            from .figures_geometry import fig_geometries_cdf
-
-            made += fig_geometries_cdf(out, stats)
-        print(f"figures: {', '.join(made)}")
+    render(out, {"provenance": meta, "cases": _sorted_cases(cases), "geometries": geo_cases},
+           figures_too=not args.no_figures)
     print(f"{len(cases)} cases in {time.perf_counter() - t0:.1f} s; results in {out}/")
     return 0
 
