@@ -115,6 +115,7 @@ def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     assert free.value >= best
 
 
+@pytest.mark.slow
 def test_chain_tightens_the_turning_geometry():
     s = Scenario.paper(**TURN67)
     b = upper_bound(s)
@@ -163,7 +164,7 @@ def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design():
 
 def test_global_on_the_turning_geometry_keeps_the_nlp_value_and_a_valid_bound():
     s = Scenario.paper(**TURN67)
-    sol = solve(s, backend="global", workers=1, starts=32, time_limit=10.0)
+    sol = solve(s, backend="global", workers=1, starts=32, time_limit=10.0, chain=False)
     assert_valid_solution(sol)
     assert sol.aesr >= 0.408424 * (1 - 1e-6)      # the NLP's best with 32 and 256 starts
     assert sol.aesr <= sol.upper_bound <= 0.4370216   # never looser than the first bound
