@@ -55,6 +55,8 @@ QUICK_L = (400.0,)
 QUICK_STARTS = 8
 DEFAULT_STARTS = 32
 DEFAULT_BACKENDS = ("nlp", "sca")
+#: [s] the global backend's time limit per case (its default)
+DEFAULT_TIME_LIMIT = 60.0
 DEFAULT_OUT = Path("results")
 QUICK_OUT = DEFAULT_OUT / "quick"
 
@@ -82,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backends", nargs="+", choices=sorted(BACKENDS), default=list(DEFAULT_BACKENDS),
                    help=f"backends (default: {' '.join(DEFAULT_BACKENDS)})")
     p.add_argument("--starts", type=positive_int, default=DEFAULT_STARTS, help="NLP multi-start count per solve")
+    p.add_argument("--time-limit", type=positive_float, default=DEFAULT_TIME_LIMIT, metavar="S",
+                   help="time limit [s] of the global backend's chain relaxation and seeded starts per case")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts and geometries")
     p.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: CPUs)")
     p.add_argument("--out", default=None,
@@ -118,6 +122,8 @@ def run_case(task: dict) -> dict:
             t0 = time.perf_counter()
             try:
                 kw = {"starts": task["starts"], "workers": 1} if backend in ("nlp", "global") else {}
+                if backend == "global":
+                    kw["time_limit"] = task.get("time_limit", DEFAULT_TIME_LIMIT)
                 sol = solve(scenario, backend=backend, scheme=scheme, seed=task["seed"], **kw)
                 row = _row(scenario, sol)
             except Exception as exc:  # a crash in one solve is that row's status
@@ -487,7 +493,7 @@ def output_dir(args, Ts, Ls) -> Path:
     default = (not args.quick and tuple(Ts) == DEFAULT_T and tuple(Ls) == DEFAULT_L
                and list(args.schemes) == list(SCHEMES) and list(args.backends) == list(DEFAULT_BACKENDS)
                and args.starts == DEFAULT_STARTS and args.seed == 0 and args.geometries == 0
-               and not args.no_bound)
+               and not args.no_bound and args.time_limit == DEFAULT_TIME_LIMIT)
     return DEFAULT_OUT if default else QUICK_OUT
 
 
@@ -556,9 +562,11 @@ def main(argv=None) -> int:
     geos = random_geometries(args.geometries, args.seed)
 
     tasks = [{"key": ("case", i), "scenario": s.to_dict(), "schemes": args.schemes, "backends": args.backends,
-              "starts": args.starts, "seed": args.seed, "bound": not args.no_bound} for i, s in enumerate(scenarios)]
+              "starts": args.starts, "seed": args.seed, "bound": not args.no_bound,
+              "time_limit": args.time_limit} for i, s in enumerate(scenarios)]
     tasks += [{"key": ("geometry", j), "scenario": g.to_dict(), "schemes": ["jtpo"], "backends": args.backends,
-               "starts": args.starts, "seed": args.seed, "bound": not args.no_bound} for j, g in enumerate(geos)]
+               "starts": args.starts, "seed": args.seed, "bound": not args.no_bound,
+               "time_limit": args.time_limit} for j, g in enumerate(geos)]
     meta = provenance(args, [s.to_dict() for s in scenarios])
     in_main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
