@@ -195,7 +195,7 @@ def _span(by_T: dict[float, float], fmt: str, unit: str) -> str:
     lo = min(by_T, key=lambda T: (by_T[T], T))
     hi = max(by_T, key=lambda T: (by_T[T], -T))
     if len(by_T) == 1 or f"{by_T[lo]:{fmt}}" == f"{by_T[hi]:{fmt}}":
-        only = f" (T = {lo:g} s)" if len(by_T) == 1 else f" (every T)"
+        only = f" (T = {lo:g} s)" if len(by_T) == 1 else " (every T)"
         return f"{by_T[lo]:{fmt}}{unit}{only}"
     return f"{by_T[lo]:{fmt}}{unit} (T = {lo:g} s) to {by_T[hi]:{fmt}}{unit} (T = {hi:g} s)"
 
@@ -216,7 +216,7 @@ def claim_similar_trajectories(cases):
 
 def claim_long_flight_hovers(cases):
     cs = [c for c in _figure_cases(cases) if T_of(c) >= hover_time(c)]
-    n_hover, full_pct, xs, flags = {}, {}, {}, []
+    n_hover, full_pct, flags = {}, {}, []
     for c in cs:
         r = design_row(c, "jtpo")
         if not r:

@@ -58,3 +58,15 @@ def scenarios(draw):
         eps_bob=draw(st.floats(1e-7, 1e-2)), eps_eve=draw(st.floats(1e-4, 0.2)),
         bob=draw(point), eve=draw(point), q_start=q_start, q_end=q_end,
     )
+
+
+def random_designs(scenario, rng, k):
+    """k feasible designs: random smooth trajectories with random feasible power."""
+    from nlpsec import trajectories
+    from nlpsec.starts import _random_power
+
+    for _ in range(k):
+        q = trajectories.random_smooth(scenario, rng)
+        p = _random_power(scenario, rng)
+        assert check_feasible(scenario, q, p).ok
+        yield q, p

@@ -10,20 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nlpsec import Scenario, aesr, check_feasible, solve, trajectories, upper_bound
+from nlpsec import Scenario, aesr, solve, upper_bound
 from nlpsec.bound import BOUND_STATUSES, _box_bound, _Slots
-from nlpsec.starts import _random_power
 
-from conftest import REFERENCE, scenarios
+from conftest import REFERENCE, random_designs, scenarios
 
 
-def _random_designs(scenario, rng, k):
-    """k feasible designs: random smooth trajectories with random feasible power."""
-    for _ in range(k):
-        q = trajectories.random_smooth(scenario, rng)
-        p = _random_power(scenario, rng)
-        assert check_feasible(scenario, q, p).ok
-        yield q, p
 
 
 # ---- step 3: the box bound is above the function everywhere in the box ---------------
@@ -63,7 +55,7 @@ def test_bound_is_above_random_feasible_designs(scenario, seed):
     assert b.status in BOUND_STATUSES
     assert b.status == "optimal", b.message
     rng = np.random.default_rng(seed)
-    best = max(aesr(scenario, q, p) for q, p in _random_designs(scenario, rng, 20))
+    best = max(aesr(scenario, q, p) for q, p in random_designs(scenario, rng, 20))
     assert b.value >= best
 
 
@@ -132,7 +124,7 @@ def test_pivot_cell_bounds_every_trajectory_through_it():
     rng = np.random.default_rng(3)
     designs = [(sol.trajectory, sol.power) for sol in
                [solve(s, backend="nlp", starts=4, workers=1), solve(s, backend="sca")]]
-    designs += list(_random_designs(s, rng, 4))
+    designs += list(random_designs(s, rng, 4))
     for q, p in designs:
         cell = np.array([[q[m, 0] - 0.5, q[m, 0] + 0.5, q[m, 1] - 0.5, q[m, 1] + 0.5]])
         for window in (3, 1000):
@@ -195,6 +187,6 @@ def test_not_a_scenario():
 def test_bound_is_above_random_feasible_designs_many(scenario, seed):
     b = upper_bound(scenario)
     rng = np.random.default_rng(seed)
-    best = max(aesr(scenario, q, p) for q, p in _random_designs(scenario, rng, 50))
+    best = max(aesr(scenario, q, p) for q, p in random_designs(scenario, rng, 50))
     sol = solve(scenario, backend="nlp", starts=4, workers=1)
     assert b.value >= max(best, sol.aesr)

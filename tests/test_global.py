@@ -11,14 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import nlpsec
 from nlpsec import Scenario, aesr, check_feasible, solve, trajectories, upper_bound
 from nlpsec.backends.globalopt import budget_power, via_point_design
 from nlpsec.bound import _box_bound, _row_value, _Slots
 from nlpsec.chain import ChainRelaxation
-from nlpsec.starts import _random_power
 
-from conftest import assert_valid_solution, scenarios
+from conftest import assert_valid_solution, random_designs, scenarios
 
 # The two geometries of issue 10 (random Bob, Eve, start and end).
 TURN67 = dict(T=67.0, L=1000.0, bob=(-276.2, 17.2), eve=(-40.7, -437.7), q_start=(113.1, 282.1),
@@ -27,12 +25,6 @@ HIDDEN87 = dict(T=87.0, L=100.0, bob=(-122.3, 256.3), eve=(284.6, -487.2), q_sta
                 q_end=(262.0, -311.7))
 
 
-def _random_designs(scenario, rng, k):
-    for _ in range(k):
-        q = trajectories.random_smooth(scenario, rng)
-        p = _random_power(scenario, rng)
-        assert check_feasible(scenario, q, p).ok
-        yield q, p
 
 
 # ---- soundness at the edges --------------------------------------------------------
@@ -104,7 +96,7 @@ def test_a_non_finite_slot_bound_counts_as_unbounded_in_the_pivot_search():
 @given(scenario=scenarios(), seed=st.integers(0, 2**31))
 def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     rng = np.random.default_rng(seed)
-    designs = list(_random_designs(scenario, rng, 20))
+    designs = list(random_designs(scenario, rng, 20))
     best = max(aesr(scenario, q, p) for q, p in designs)
     lam = float(rng.uniform(0.0, 2.0)) * scenario.xi0 / scenario.H**2
     chain = ChainRelaxation(scenario, lam)

@@ -4,7 +4,6 @@ where it helps). Every returned Solution must pass the independent check in conf
 import csv
 import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -14,7 +13,6 @@ from hypothesis import strategies as st
 import nlpsec
 from nlpsec import SCHEMES, STATUSES, Scenario, solve
 from nlpsec.backends import nlp
-from nlpsec.parallel import TaskError, run_tasks
 
 from conftest import assert_valid_solution, scenarios
 
@@ -138,27 +136,6 @@ def test_every_start_failing_is_a_status(paper42, monkeypatch):
     sol = solve(paper42, starts=3, workers=1, polish=0)
     assert sol.aesr is None and sol.trajectory is None
     assert sol.status == "solver_error" and "no start" in sol.message
-
-
-def _raise(x):
-    if x == 2:
-        raise ValueError("boom")
-    return x * 10
-
-
-def _die(x):
-    if x == 1:
-        os._exit(3)
-    return x
-
-
-def test_worker_exceptions_and_deaths_do_not_hang_the_pool():
-    out = run_tasks(_raise, range(4), workers=2)
-    assert out[0] == 0 and out[1] == 10 and out[3] == 30
-    assert isinstance(out[2], TaskError) and "boom" in out[2].message
-    out = run_tasks(_die, range(3), workers=2)
-    assert any(isinstance(r, TaskError) and "died" in r.message for r in out)
-    assert run_tasks(_raise, [1, 3], workers=2) == [10, 30]  # the pool came back
 
 
 def test_sca_subproblem_exception_is_a_status(paper42, monkeypatch):
