@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import nlpsec
 from nlpsec import Scenario, aesr, check_feasible, solve, trajectories, upper_bound
 from nlpsec.backends.globalopt import budget_power, via_point_design
 from nlpsec.bound import _box_bound, _row_value, _Slots
@@ -182,3 +183,20 @@ def test_global_bad_options_name_the_field(options, match):
 def test_global_supports_the_joint_scheme_only():
     with pytest.raises(ValueError, match="scheme must be 'jtpo'"):
         solve(Scenario.paper(), backend="global", scheme="poft")
+
+
+def test_global_reports_a_failed_bound_as_a_status_not_a_number(monkeypatch):
+    import dataclasses as dc
+
+    import nlpsec.bound as bound_module
+
+    real = bound_module.upper_bound
+
+    def broken(scenario, **kw):
+        return dc.replace(real(scenario, **kw), value=math.inf, status="solver_error", message="injected")
+
+    monkeypatch.setattr(nlpsec, "upper_bound", broken)
+    sol = solve(Scenario.paper(T=60.0), backend="global", workers=1, starts=2, chain=False)
+    assert sol.status == "solver_error" and "injected" in sol.message
+    assert sol.upper_bound is None and sol.certified_gap is None
+    assert_valid_solution(sol)

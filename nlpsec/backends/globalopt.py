@@ -311,11 +311,15 @@ def solve(
                 break   # no progress on the primal side: the chain alone decides the rest
 
     value, q, P, how = max(cands, key=lambda c: c[0])
-    gap = 0.0 if ub <= atol else (ub - value) / ub
-    ok = ub - value <= max(tol * ub, atol)
-    status = "optimal" if ok else "max_iter"
-    message = (f"best design from {how}; bound {ub:.6g} ({bound.status}"
-               + (f", chain {chain_state.rounds} rounds" if chain_state else "") + ")")
+    if math.isfinite(ub):
+        gap = 0.0 if ub <= atol else max((ub - value) / ub, 0.0)
+        status = "optimal" if ub - value <= max(tol * ub, atol) else "max_iter"
+        message = (f"best design from {how}; bound {ub:.6g} ({bound.status}"
+                   + (f", chain {chain_state.rounds} rounds" if chain_state else "") + ")")
+        ub_out, gap_out = float(ub), float(gap)
+    else:   # no certificate: the design stands, the status says the bound failed
+        status, ub_out, gap_out = "solver_error", None, None
+        message = f"best design from {how}; the certified bound failed: {bound.message}"
     base = nlp_sol if nlp_sol is not None else None
     sol = Solution.from_design(
         scenario, q, P, status=status, message=message, backend="global", scheme="jtpo",
@@ -328,4 +332,4 @@ def solve(
               "chain_cells": chain_state.cells if chain_state else 0,
               "candidates": len(cands), "best_from": how},
     )
-    return dataclasses.replace(sol, upper_bound=float(ub), certified_gap=float(max(gap, 0.0)))
+    return dataclasses.replace(sol, upper_bound=ub_out, certified_gap=gap_out)
