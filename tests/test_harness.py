@@ -16,7 +16,7 @@ EXPECTED_FIGURES = {name for name in ALL_FIGURES if not name.startswith("fig5")}
 
 def test_tiny_study_writes_every_file(tmp_path, capsys):
     out = tmp_path / "res"
-    rc = gap.main(["--T", "42", "--L", "400", "--starts", "2", "--workers", "2", "--out", str(out)])
+    rc = gap.main(["--T", "60", "--L", "400", "--starts", "2", "--workers", "2", "--out", str(out)])
     assert rc == 0
     assert {"gap.csv", "gap.json", "gap.md"} <= {p.name for p in out.iterdir()}
     assert EXPECTED_FIGURES <= {p.name for p in out.iterdir()}
@@ -38,7 +38,7 @@ def test_tiny_study_writes_every_file(tmp_path, capsys):
     assert "cert. gap nlp [%]" in (out / "gap.md").read_text()
     assert doc["provenance"]["seed"] == 0 and doc["provenance"]["starts"] == 2
     assert "casadi" in doc["provenance"]["versions"]
-    assert doc["cases"][0]["scenario"]["T"] == 42.0
+    assert doc["cases"][0]["scenario"]["T"] == 60.0
     assert "| T [s] |" in (out / "gap.md").read_text()
     printed = capsys.readouterr().out
     assert "jtpo" in printed
