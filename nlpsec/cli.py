@@ -309,6 +309,9 @@ def main(argv=None) -> int:
     configure_logging(args.verbose)
     try:
         scenario = scenario_from_args(sub, args)
+        if getattr(args, "backend", None) == "global" and getattr(args, "scheme", "jtpo") != "jtpo":
+            sub.error(f"argument --scheme: backend 'global' certifies the joint problem only, "
+                      f"use 'jtpo' (got {args.scheme!r})")
         out = _open_json(sub, args.json)
         return args.run(sub, args, scenario, out)
     except SystemExit:

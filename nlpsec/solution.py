@@ -312,6 +312,9 @@ class Solution:
                 f"starts: {len(self.starts)} ({failed} not converged); distinct local optima: "
                 f"{self.n_local_optima}; best hit by {self.best_hits}"
             )
+        if self.upper_bound is not None:
+            gap = "" if self.certified_gap is None else f" (certified gap {100 * self.certified_gap:.3f} %)"
+            lines.append(f"certified upper bound: {self.upper_bound:.6f}{gap}")
         if self.iterations:
             lines.append(f"iterations: {self.iterations}")
         lines.append(f"wall time: {self.wall_time:.3f} s")

@@ -93,7 +93,9 @@ def _one_line_error(capsys, fn, argv, option):
 
 
 @pytest.mark.parametrize("argv, option", [(["--seed", "-1"], "--seed"), (["--starts", "0"], "--starts"),
-                                          (["--workers", "x"], "--workers"), (["--backend", "frob"], "--backend")])
+                                          (["--workers", "x"], "--workers"), (["--backend", "frob"], "--backend"),
+                                          (["--backend", "global", "--scheme", "poft"], "--scheme"),
+                                          (["--eps-eve", "0.5"], "--eps-eve")])
 def test_cli_bad_solver_options(capsys, argv, option):
     _one_line_error(capsys, cli_main, ["solve"] + argv, option)
 
