@@ -18,7 +18,7 @@ def fig_geometries_cdf(out: Path, stats: dict) -> list[str]:
               if k.startswith("certified_gap_") and v.get("values_pct")}
     if not series:
         return []
-    fig, axs = style.figure(style.ONE_COLUMN, 2.5)
+    fig, axs = style.figure(style.ONE_COLUMN, 2.9)
     ax = axs[0, 0]
     floor = 1e-3   # a gap of 0 is drawn at this floor of the log axis [%]
     for backend, values in sorted(series.items()):
@@ -28,17 +28,16 @@ def fig_geometries_cdf(out: Path, stats: dict) -> list[str]:
         kw = style.line("jtpo", backend)
         kw.pop("marker", None)
         kw.pop("markerfacecolor", None)
-        kw["label"] = f"{style.BACKEND_LABEL.get(backend, backend)}: 95 % within {v[i95]:.2g} %"
+        kw["label"] = f"{style.BACKEND_LABEL.get(backend, backend)}: 95 % of geometries within {v[i95]:.3g} %"
         ax.step(v, frac, where="post", **kw)
     ax.set_xscale("log")
     ax.set_xlabel("certified gap (bound − AESR) / bound [%]")
     ax.set_ylabel("fraction of geometries")
     ax.set_ylim(0, 1.02)
     ax.axhline(0.95, color="0.6", lw=0.6)
-    ax.legend(loc="lower right")
-    ax.set_title(style.wrap(f"JTPO on {stats['positive']} random geometries with optimum > 0 "
-                            f"({stats['zero_optimum']} with optimum 0 not shown; gap 0 drawn at {floor:g} %)",
-                            style.ONE_COLUMN))
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.28), ncol=1)
+    ax.set_title(f"JTPO, {stats['positive']} random geometries, optimum > 0\n"
+                 f"({stats['zero_optimum']} with optimum 0 left out; 0 drawn at {floor:g} %)")
     fig.tight_layout()
     made: list[str] = []
     style.save(fig, out, "geometries_cdf", made)
