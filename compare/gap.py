@@ -321,7 +321,7 @@ def geometry_stats(geo_cases: list[dict]) -> dict | None:
     if not geo_cases:
         return None
     zero = [c for c in geo_cases if (case_bound(c) is not None and case_bound(c) <= ZERO_OPTIMUM)]
-    positive = [c for c in geo_cases if c not in zero]
+    positive = [c for c in geo_cases if case_bound(c) is not None and c not in zero]
     gaps = []
     for c in positive:
         by = {r["backend"]: r for r in c["rows"]}
@@ -330,7 +330,7 @@ def geometry_stats(geo_cases: list[dict]) -> dict | None:
             if g is not None:
                 gaps.append(g)
     stats = {"count": len(geo_cases), "zero_optimum": len(zero), "positive": len(positive),
-             "box_m": list(GEOMETRY_BOX)}
+             "no_bound": len(geo_cases) - len(zero) - len(positive), "box_m": list(GEOMETRY_BOX)}
     if gaps:
         a = np.asarray(gaps)
         stats.update({"mean_pct": float(a.mean()), "median_pct": float(np.median(a)),
@@ -471,7 +471,7 @@ def random_geometries(k: int, seed: int) -> list[Scenario]:
         bob, eve, qs, qe = pt(), pt(), pt(), pt()
         L = float(rng.choice([100.0, 400.0, 1000.0]))
         t_min = math.ceil(math.dist(qs, qe) / base.v_max) + 1.0   # N - 1 moves of v_max * 1 s
-        T = float(t_min + rng.integers(0, int(GEOMETRY_EXTRA_T) + 1))
+        T = max(2.0, float(t_min + rng.integers(0, int(GEOMETRY_EXTRA_T) + 1)))
         if math.dist(bob, eve) < 1.0 or T > GEOMETRY_MAX_N:
             continue
         out.append(Scenario.paper(T=T, L=L, bob=bob, eve=eve, q_start=qs, q_end=qe))

@@ -139,7 +139,7 @@ class Bound:
     message: str = ""
     scenario: Scenario | None = field(default=None, repr=False)
     #: (N, 3): each slot's best feasible point of its slot problem, x [m], y [m], P [W]
-    #: (NaN where none was found); a primal search can start from these.
+    #: (x, y NaN and P 0 where none was found); a primal search can start from these.
     slot_points: np.ndarray | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
@@ -672,7 +672,8 @@ def _eve_closer_everywhere(s: _Slots) -> bool:
     {q : (q - m) . u >= 0}, m the midpoint of Bob and Eve, u the unit vector from Bob to
     Eve; the minimum of (q - m) . u over the intersection of two discs is at one disc's
     own minimiser (if it lies in the other disc) or at a crossing point of the circles.
-    A margin of 1e-9 of the geometry's scale absorbs rounding.
+    A margin of 1e-7 of the geometry's scale absorbs rounding (nearly tangent circles
+    lose about 1e-8 of a radius in their crossing points).
     """
     d = s.eve - s.bob
     dist = float(np.hypot(*d))
@@ -682,7 +683,7 @@ def _eve_closer_everywhere(s: _Slots) -> bool:
     m = 0.5 * (s.bob + s.eve)
     (c1, r1), (c2, r2) = s.discs
     scale = 1.0 + dist + float(np.max(r1)) + float(np.max(r2)) + float(np.max(np.abs(np.r_[c1, c2, m])))
-    margin = 1e-9 * scale
+    margin = 1e-7 * scale   # the crossing points of nearly tangent circles lose ~1e-8 r
     cc = c2 - c1
     D = float(np.hypot(*cc))
     for n in range(s.N):

@@ -317,4 +317,6 @@ def _compatible(A: np.ndarray, B: np.ndarray, reach2: float, chunk: int = 4_000_
             ii.append(i[ok])
             jj.append(order[j[ok]])
         a = b
+    if not ii:
+        return np.zeros(0, int), np.zeros(0, int)
     return np.concatenate(ii), np.concatenate(jj)

@@ -200,3 +200,4 @@ def test_global_reports_a_failed_bound_as_a_status_not_a_number(monkeypatch):
     assert sol.status == "solver_error" and "injected" in sol.message
     assert sol.upper_bound is None and sol.certified_gap is None
     assert_valid_solution(sol)
+    assert sol.aesr > 1.16            # the primal search still ran: not the zero-power design

@@ -188,8 +188,8 @@ def solve(
         ``tol`` (relative, default 1e-3) and ``atol`` (bits/channel use, default 1e-5):
         the run stops with status ``optimal`` once upper_bound - aesr <=
         max(tol * upper_bound, atol). ``time_limit`` [s] (default 60): the chain
-        relaxation and the seeded starts stop when it is spent (the first bound and the
-        multi-start always run); then the status is ``max_iter``. ``chain`` (default
+        relaxation, the SCA and the seeded starts stop when it is spent (the first bound
+        and the multi-start always run); then the status is ``max_iter``. ``chain`` (default
         True) turns the chain relaxation on; ``sca`` (default True) adds the paper's
         Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
         ``seeds`` (default 4): how many of the
@@ -222,6 +222,8 @@ def solve(
 
     bound = upper_bound(scenario, **bound_options)
     ub = bound.value
+    # candidates are checked at the bound's own tolerance, so the bound covers each of them
+    feas_tol = min(float(bound_options.get("feas_tol", 1e-6)), 1e-6)
     log.info("global: first bound %.6f (%s) in %.2f s", ub, bound.status, bound.wall_time)
 
     cands: list[tuple[float, np.ndarray, np.ndarray, str]] = []
@@ -230,14 +232,14 @@ def solve(
         if q is None or P is None:
             return
         q, P = np.asarray(q, float), np.maximum(np.asarray(P, float), 0.0)
-        if check_feasible(scenario, q, P).ok:
+        if check_feasible(scenario, q, P, tol=feas_tol).ok:   # the designs the bound covers
             cands.append((exact_aesr(scenario, q, P), q, P, how))
 
     def best_value() -> float:
         return max((c[0] for c in cands), default=-math.inf)
 
-    def closed() -> bool:
-        return ub - best_value() <= max(tol * ub, atol)
+    def closed() -> bool:   # a failed (infinite) bound never closes the gap
+        return math.isfinite(ub) and ub - best_value() <= max(tol * ub, atol)
 
     from ..trajectories import line_segment
     consider(line_segment(scenario), np.zeros(scenario.N), "zero power")
@@ -254,7 +256,7 @@ def solve(
         nlp_sol = _solve_nlp(scenario, starts=starts, seed=seed, workers=workers, init=init, callback=callback)
         consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
         log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
-    if not closed() and opts["sca"]:
+    if not closed() and opts["sca"] and time.perf_counter() < deadline:
         # the paper's Algorithm 1 lands elsewhere than Ipopt's starts on some geometries
         # (a random one: SCA 0.0292 where the 32-start NLP found 0.0119)
         from .. import solve as facade
@@ -298,7 +300,7 @@ def solve(
         chain = ChainRelaxation(scenario, bound.lam, feas_tol=bound.params.get("feas_tol", 1e-6))
         while not closed() and time.perf_counter() < deadline:
             inc = max(best_value(), 0.0)
-            target = max(inc + max(tol * ub, atol) * 0.999, inc)
+            target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
             chain_state = chain.refine(inc, target=target, time_limit=max(0.0, deadline - time.perf_counter()))
             ub = min(ub, chain_state.value)
             log.info("global: chain bound %.6f, incumbent %.6f, cells %d", ub, inc, chain_state.cells)
@@ -311,7 +313,11 @@ def solve(
                 break   # no progress on the primal side: the chain alone decides the rest
 
     value, q, P, how = max(cands, key=lambda c: c[0])
-    if math.isfinite(ub):
+    if math.isfinite(ub) and ub < value - atol:
+        # a certified bound below a design it covers: a bug of ours, never a 0 % gap
+        status, ub_out, gap_out = "solver_error", None, None
+        message = f"best design from {how}; the bound {ub:.6g} is below its AESR {value:.6g} (a bug: please report)"
+    elif math.isfinite(ub):
         gap = 0.0 if ub <= atol else max((ub - value) / ub, 0.0)
         status = "optimal" if ub - value <= max(tol * ub, atol) else "max_iter"
         message = (f"best design from {how}; bound {ub:.6g} ({bound.status}"
@@ -322,7 +328,7 @@ def solve(
         message = f"best design from {how}; the certified bound failed: {bound.message}"
     base = nlp_sol if nlp_sol is not None else None
     sol = Solution.from_design(
-        scenario, q, P, status=status, message=message, backend="global", scheme="jtpo",
+        scenario, q, P, status=status, message=message, backend="global", scheme="jtpo", tol=feas_tol,
         wall_time=time.perf_counter() - t0,
         starts=tuple(base.starts) if base is not None else (),
         n_local_optima=base.n_local_optima if base is not None else None,
