@@ -257,21 +257,22 @@ def test_shared_arguments_are_checked_before_any_solve(backend, name, value, pap
         solve(paper42, backend=backend, **{name: value})
 
 
-def _only_in_the_parent(x):
+def _only_in_the_parent(task):
     import os
 
-    if os.getpid() != int(os.environ["NLPSEC_TEST_PARENT_PID"]):
+    x, parent = task
+    if os.getpid() != parent:
         raise RuntimeError("injected worker failure")
     return 10 * x
 
 
-def test_a_task_the_pool_cannot_run_is_run_in_process(caplog, monkeypatch):
+def test_a_task_the_pool_cannot_run_is_run_in_process(caplog):
     # a failure of the pool is our machinery's, never a solver status: the task runs again here
     import os
 
-    monkeypatch.setenv("NLPSEC_TEST_PARENT_PID", str(os.getpid()))   # the workers inherit it
+    tasks = [(x, os.getpid()) for x in (1, 2, 3)]   # each task fails anywhere but here
     with caplog.at_level("WARNING", logger="nlpsec.multistart"):
-        assert multistart.run_all(_only_in_the_parent, [1, 2, 3], workers=2) == [10, 20, 30]
+        assert multistart.run_all(_only_in_the_parent, tasks, workers=2) == [10, 20, 30]
     assert "did not run on the worker pool" in caplog.text and "injected" in caplog.text
 
 
