@@ -164,7 +164,7 @@ def _row(scenario: Scenario, sol) -> dict:
         "power": None if sol.power is None else sol.power.tolist(),
         "active_first": int(act[0]) if act.size else None,
         "active_last": int(act[-1]) if act.size else None,
-        "design_bound": getattr(sol, "upper_bound", None),
+        "design_bound": sol.upper_bound,
     }
 
 

@@ -91,8 +91,6 @@ def solve(
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are {list(SCHEMES)}")
     module = get_backend(backend)
-    if backend == "global" and scheme != "jtpo":
-        raise ValueError(f"backend 'global' certifies the joint problem only: scheme must be 'jtpo', got {scheme!r}")
     if workers is None:
         n_starts = starts if starts is not None else inspect.signature(module.solve).parameters["starts"].default
         if isinstance(n_starts, int) and not isinstance(n_starts, bool):  # else the backend says what is wrong

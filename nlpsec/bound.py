@@ -212,6 +212,11 @@ class _Slots:
             c_b=c_b, c_e=c_e, step_relaxed=grow, scenario=scenario,
         )
 
+    def bounding_box(self) -> tuple[np.ndarray, ...]:
+        """(x_lo, x_hi, y_lo, y_hi) [m] per slot: the bounding box of S_n (both discs)."""
+        return (np.max([c[0] - r for c, r in self.discs], axis=0), np.min([c[0] + r for c, r in self.discs], axis=0),
+                np.max([c[1] - r for c, r in self.discs], axis=0), np.min([c[1] + r for c, r in self.discs], axis=0))
+
     def rate(self, x, y, p):
         """The bracket R(q, P) of eq. (4) at points (x, y) [m], P [W], by the exact model
         (used for the feasible values only, never for a bound)."""
@@ -316,10 +321,7 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
     """``splits_q``^2 * _SPLITS_P boxes per group covering S_n's bounding box (intersected
     with the pivot set's) x [0, P_max]."""
     splits_p = _SPLITS_P
-    x_lo = np.max([c[0] - r for c, r in s.discs], axis=0)[g_slot]
-    x_hi = np.min([c[0] + r for c, r in s.discs], axis=0)[g_slot]
-    y_lo = np.max([c[1] - r for c, r in s.discs], axis=0)[g_slot]
-    y_hi = np.min([c[1] + r for c, r in s.discs], axis=0)[g_slot]
+    x_lo, x_hi, y_lo, y_hi = (a[g_slot] for a in s.bounding_box())
     if g_pivot is not None:
         bx0, bx1, by0, by1, rho = g_pivot
         x_lo, x_hi = np.maximum(x_lo, bx0 - rho), np.minimum(x_hi, bx1 + rho)
@@ -627,11 +629,7 @@ def _pivot_search(s: _Slots, lam: float, m: int, eps_bob: float, budget: int,
     largest bound is split in four, ``budget`` cells evaluated in all. Cells that miss
     S_m (or make a slot's set empty) hold no trajectory and are dropped.
     """
-    discs_m = [(c, r[m]) for c, r in s.discs]
-    x_lo = max(c[0] - r for c, r in discs_m)
-    x_hi = min(c[0] + r for c, r in discs_m)
-    y_lo = max(c[1] - r for c, r in discs_m)
-    y_hi = min(c[1] + r for c, r in discs_m)
+    x_lo, x_hi, y_lo, y_hi = (float(a[m]) for a in s.bounding_box())
     tx, ty = np.linspace(x_lo, x_hi, 5), np.linspace(y_lo, y_hi, 5)
     cells = np.array([(tx[i], tx[i + 1], ty[j], ty[j + 1]) for i in range(4) for j in range(4)])
     leaves: list[tuple[float, tuple]] = []

@@ -117,10 +117,7 @@ class ChainRelaxation:
         self.best_path: np.ndarray | None = None
         N = self.s.N
         # per slot: cells as (x0, x1, y0, y1) rows and their values v
-        x_lo = np.max([c[0] - r for c, r in self.s.discs], axis=0)
-        x_hi = np.min([c[0] + r for c, r in self.s.discs], axis=0)
-        y_lo = np.max([c[1] - r for c, r in self.s.discs], axis=0)
-        y_hi = np.min([c[1] + r for c, r in self.s.discs], axis=0)
+        x_lo, x_hi, y_lo, y_hi = self.s.bounding_box()
         cells, slots = [], []
         t = np.linspace(0.0, 1.0, INITIAL_SPLITS + 1)
         for n in range(N):
@@ -134,7 +131,7 @@ class ChainRelaxation:
         self.cells = np.asarray(cells, dtype=float)
         self.slot = np.asarray(slots, dtype=int)
         self.value = self._values(self.slot, self.cells)
-        self._drop(~np.isfinite(self.value) & (self.value < 0))   # certified empty
+        self._drop(np.isneginf(self.value))   # certified empty
 
     # ---- pieces --------------------------------------------------------------
     def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:

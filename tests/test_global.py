@@ -141,7 +141,6 @@ def test_global_certifies_the_paper_case():
 
 def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design():
     s = Scenario.paper(**HIDDEN87)
-    q, P = np.zeros((s.N, 2)), np.zeros(s.N)
     q, P = via_point_design(s, 41, (-64.30, -2.14))
     P = np.zeros(s.N)
     P[41] = s.p_max                     # the single-slot design, AESR about 7e-4
@@ -180,9 +179,11 @@ def test_global_bad_options_name_the_field(options, match):
         solve(Scenario.paper(), backend="global", **options)
 
 
-def test_global_supports_the_joint_scheme_only():
+@pytest.mark.parametrize("scheme", ["poft", "ftp-inf"])
+def test_global_supports_the_joint_scheme_only(scheme, monkeypatch):
+    monkeypatch.setattr(nlpsec, "upper_bound", lambda *a, **k: pytest.fail("a bound ran"))
     with pytest.raises(ValueError, match="scheme must be 'jtpo'"):
-        solve(Scenario.paper(), backend="global", scheme="poft")
+        solve(Scenario.paper(), backend="global", scheme=scheme)
 
 
 def test_global_reports_a_failed_bound_as_a_status_not_a_number(monkeypatch):

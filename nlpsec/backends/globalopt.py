@@ -41,6 +41,7 @@ from ..model import aesr as exact_aesr
 from ..model import check_feasible, secrecy_rates
 from ..scenario import Scenario
 from ..solution import Solution
+from ..trajectories import line_segment
 from ._common import check_init, merge_options
 
 __all__ = ["solve", "via_point_design", "budget_power", "dual_pruned_power"]
@@ -241,7 +242,6 @@ def solve(
     def closed() -> bool:   # a failed (infinite) bound never closes the gap
         return math.isfinite(ub) and ub - best_value() <= max(tol * ub, atol)
 
-    from ..trajectories import line_segment
     consider(line_segment(scenario), np.zeros(scenario.N), "zero power")
     if user is not None:
         consider(*user, "init")
@@ -326,13 +326,12 @@ def solve(
     else:   # no certificate: the design stands, the status says the bound failed
         status, ub_out, gap_out = "solver_error", None, None
         message = f"best design from {how}; the certified bound failed: {bound.message}"
-    base = nlp_sol if nlp_sol is not None else None
     sol = Solution.from_design(
         scenario, q, P, status=status, message=message, backend="global", scheme="jtpo", tol=feas_tol,
         wall_time=time.perf_counter() - t0,
-        starts=tuple(base.starts) if base is not None else (),
-        n_local_optima=base.n_local_optima if base is not None else None,
-        best_hits=base.best_hits if base is not None else None,
+        starts=tuple(nlp_sol.starts) if nlp_sol is not None else (),
+        n_local_optima=nlp_sol.n_local_optima if nlp_sol is not None else None,
+        best_hits=nlp_sol.best_hits if nlp_sol is not None else None,
         info={"bound_status": bound.status, "first_bound": bound.value, "lam": bound.lam,
               "chain_rounds": chain_state.rounds if chain_state else 0,
               "chain_cells": chain_state.cells if chain_state else 0,
