@@ -662,10 +662,11 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
 
     Each iteration solves (15) (skipped when ``fixed_trajectory``, the POFT scheme)
     and then (18); stops when the fractional increase of the exact AESR is below
-    ``tau``, at ``max_iter`` iterations, or when a subproblem does not return an
-    optimal (or optimal_inaccurate) point. Only designs that pass
-    :func:`nlpsec.model.check_feasible` are accepted as iterates, so the returned
-    design is always the last feasible one. ``rebuild=True`` rebuilds the subproblems
+    ``tau`` (the paper's rule; a decrease is such an increase, and then the iterate
+    before it, the better one, is returned), at ``max_iter`` iterations, or when a
+    subproblem does not return an optimal (or optimal_inaccurate) point. Only designs
+    that pass :func:`nlpsec.model.check_feasible` are accepted as iterates, so the
+    returned design is always a feasible one. ``rebuild=True`` rebuilds the subproblems
     every iteration (the naive loop, for the benchmark); ``formulation`` chooses how they
     are solved (:class:`SCAProblems`).
     """
@@ -715,11 +716,17 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
         log.debug("Algorithm 1 iteration %d: AESR %.9f", it, new_value)
         if new_value < value - 1e-7 * max(abs(value), 1e-12):
             decreases.append({"iteration": it, "from": value, "to": new_value})
-        q, p, old = q_new, p_new, value
-        value = new_value
-        if abs(value - old) <= tau * max(abs(old), 1e-12):
+        if new_value - value <= tau * max(abs(value), 1e-12):
+            # the paper's rule: the fractional increase is below tau (a decrease is one);
+            # Algorithm 1 does not decrease in exact arithmetic, so a decrease is the
+            # subproblems' tolerance and the better iterate, the previous one, is kept
             status, message = "optimal", f"fractional AESR increase below tau = {tau:g}"
+            if new_value >= value:
+                q, p, value = q_new, p_new, new_value
+            else:
+                message += f"; the last iteration lowered the AESR by {value - new_value:.3g}: its start is returned"
             break
+        q, p, value = q_new, p_new, new_value
     # optimal_inaccurate subproblems are accepted (their iterates passed the feasibility
     # check) and counted; the run is "inaccurate" only if its last iteration was
     n_inacc = sum(1 for h in history for k in ("trajectory_status", "power_status") if h.get(k) == "optimal_inaccurate")
