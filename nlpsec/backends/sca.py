@@ -364,9 +364,10 @@ class _Cone:
     """One subproblem as Clarabel data, min 1/2 x'Px + c'x s.t. Ax + s = b, s in K,
     with a sparsity pattern fixed at construction.
 
-    A subclass lists A's entries once as (row, column) index arrays, in the order in which
-    ``_entries`` returns their values; ``A.data`` is then those values permuted into CSC
-    order, so an update is one numpy gather. P is diagonal (``_p_cols``). The first solve
+    A subclass lists A's entries once as (row, column) index arrays (``_assemble``), in
+    the order in which its ``solve`` concatenates their values; ``A.data`` is then those
+    values permuted into CSC order, so an update is one numpy gather. P is diagonal, on
+    the columns ``p_cols``, values in that order. The first solve
     builds the Clarabel solver; later ones call its ``update`` (same pattern, no new
     symbolic factorisation), as CVXPY does for its cached Clarabel solver.
     """
@@ -382,7 +383,6 @@ class _Cone:
         indptr = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=n))])
         self.A = sp.csc_matrix((np.zeros(rows.size), rows[order], indptr), shape=(m, n))
         self.A.has_sorted_indices = True
-        self._p_cols = p_cols
         p_ptr = np.zeros(n + 1, dtype=np.int64)
         p_ptr[p_cols + 1] = 1
         self.P = sp.csc_matrix((np.zeros(p_cols.size), p_cols[self._p_order], np.cumsum(p_ptr)), shape=(n, n))
