@@ -346,7 +346,8 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
 
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
-                      max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q):
+                      max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q,
+                      deadline: float | None = None):
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
     (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
     by0, by1, rho) arrays, group g also requires q within rho[g] of the box
@@ -355,7 +356,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     Returns a dict with, per group, ``upper``, ``lower`` (values of feasible points) and
     the point of the lower value (``arg_x``, ``arg_y``, ``arg_p``), plus ``boxes``
     examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
-    valid). A group whose set is empty gets ``upper = -inf``.
+    valid). A group whose set is empty gets ``upper = -inf``. ``deadline`` (a
+    ``time.perf_counter()`` value) stops the search like ``max_boxes`` does.
     """
     grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot, splits_q)
     lower = np.full(g_slot.size, -np.inf)
@@ -401,7 +403,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         ub = ub[live]
         if grp.size == 0:
             break
-        if 2 * grp.size > max_boxes:
+        if 2 * grp.size > max_boxes or (deadline is not None and time.perf_counter() > deadline):
             closed = False
             np.maximum.at(upper, grp, ub)
             grp = grp[:0]
@@ -452,6 +454,7 @@ def upper_bound(
     max_rounds: int = 200,
     feas_tol: float = 1e-6,
     pivot_evals: int = 384,
+    time_limit: float | None = None,
 ) -> Bound:
     """A certified upper bound on the optimal AESR of problem (7) [bits/channel use].
 
@@ -477,6 +480,10 @@ def upper_bound(
         are split in four). It runs when two consecutive slots' relaxed optima are more
         than 1.5 moves apart (short flights that turn before reaching Bob); 0 turns it
         off.
+    time_limit : float, optional
+        Wall-clock limit [s]. When it is spent, the λ search and the pivot search stop
+        and each branch and bound counts its open boxes at their box bounds: the value
+        is still a valid (looser) bound, with status ``max_iter``.
 
     Returns
     -------
@@ -495,6 +502,9 @@ def upper_bound(
                         ("pivot_evals", pivot_evals)):
         if int(value) != value or value < (0 if name in ("lam_iters", "pivot_evals") else 1):
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float))
+                                   or not time_limit > 0):
+        raise ValueError(f"time_limit must be a number of seconds > 0 or None, got {time_limit!r}")
 
     t0 = time.perf_counter()
     lam_given = lam
@@ -508,7 +518,9 @@ def upper_bound(
             boxes=0, wall_time=time.perf_counter() - t0, scenario=scenario,
             message="Eve is at least as close as Bob at every reachable point: no design has a positive rate",
         )
-    limits = dict(atol=atol, max_boxes=max_boxes, max_rounds=max_rounds)
+    deadline = None if time_limit is None else t0 + float(time_limit)
+    out_of_time = lambda: deadline is not None and time.perf_counter() > deadline  # noqa: E731
+    limits = dict(atol=atol, max_boxes=max_boxes, max_rounds=max_rounds, deadline=deadline)
     coarse = max(rtol, COARSE_RTOL)
     evals: dict[tuple[float, float], tuple] = {}
 
@@ -523,6 +535,8 @@ def upper_bound(
         # with P_n(λ) the power of each slot's best point; each step is a valid bound
         a, b = 0.0, _lambda_ceiling(s)
         for _ in range(lam_iters):
+            if out_of_time():
+                break   # every λ tried is a valid bound: stopping early costs tightness only
             mid = 0.5 * (a + b)
             arg_p = certify(mid, coarse)[1]["arg_p"]
             if s.p_avg - float(np.mean(arg_p)) > 0.0:
@@ -542,11 +556,13 @@ def upper_bound(
     params = dict(rtol=rtol, atol=atol, lam_iters=lam_iters, max_boxes=max_boxes,
                   max_rounds=max_rounds, feas_tol=feas_tol, lam_given=lam_given,
                   coarse_rtol=coarse, lam_tried=sorted({k[0] for k in evals}),
-                  pivot_evals=pivot_evals, pivot_rtol=max(rtol, PIVOT_RTOL), dual_value=float(value))
-    pivot = _pivot_slot(s, bb) if pivot_evals and math.isfinite(value) else None
+                  pivot_evals=pivot_evals, pivot_rtol=max(rtol, PIVOT_RTOL), dual_value=float(value),
+                  time_limit=time_limit)
+    pivot = _pivot_slot(s, bb) if pivot_evals and math.isfinite(value) and not out_of_time() else None
     if pivot is not None:
         pv = _pivot_search(s, best_lam, pivot, scenario.eps_bob, pivot_evals, bb["upper"],
                            PIVOT_WINDOW, rtol=max(rtol, PIVOT_RTOL), **limits)
+        closed = closed and not (out_of_time() and pv["evaluated"] < pivot_evals)
         boxes += pv["boxes"]
         closed = closed and pv["closed"]
         params.update(pivot_slot=pivot, pivot_value=pv["value"], pivot_cells=pv["cells"],
@@ -555,6 +571,8 @@ def upper_bound(
     if not math.isfinite(value):
         status, message = "solver_error", "a non-finite bound appeared"
         value = math.inf
+    elif out_of_time():
+        status, message = "max_iter", f"the time limit of {time_limit:g} s was spent; the bound is valid but looser"
     elif not closed:
         status, message = "max_iter", "a branch and bound hit max_boxes or max_rounds; the bound is valid but looser"
     else:
@@ -651,7 +669,8 @@ def _pivot_search(s: _Slots, lam: float, m: int, eps_bob: float, budget: int,
                 heapq.heappush(leaves, (-v, tuple(cell)))
 
     add(cells)
-    while leaves and evaluated < budget:
+    deadline = limits.get("deadline")
+    while leaves and evaluated < budget and not (deadline is not None and time.perf_counter() > deadline):
         _, (x0, x1, y0, y1) = heapq.heappop(leaves)
         xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
         add([(x0, xm, y0, ym), (xm, x1, y0, ym), (x0, xm, ym, y1), (xm, x1, ym, y1)])

@@ -110,6 +110,7 @@ class ChainRelaxation:
         self.min_size = float(min_size)
         self.max_boxes = int(max_boxes)
         self.boxes = 0
+        self.deadline: float | None = None   # perf_counter() by which refine() must end
         self.rounds = 0
         self.pruned = 0
         self.pruned_max = -math.inf     # largest best-chain value of a pruned cell (sum units)
@@ -142,7 +143,8 @@ class ChainRelaxation:
             sl, c = slot[a:a + chunk], cells[a:a + chunk]
             piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
             bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.cell_rtol, atol=self.cell_atol,
-                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1)
+                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
+                                   deadline=self.deadline)
             self.boxes += bb["boxes"]
             v = bb["upper"]
             out[a:a + chunk] = np.where(np.isnan(v), np.inf, v)
@@ -219,11 +221,21 @@ class ChainRelaxation:
 
     # ---- the loop ----------------------------------------------------------------
     def refine(self, incumbent: float, *, target: float, time_limit: float,
-               max_cells: int = 60_000) -> ChainState:
+               max_cells: int = 60_000, useful_below: float | None = None) -> ChainState:
         """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
         spent; ``incumbent`` is the AESR of a feasible design (the pruning threshold).
+
+        ``useful_below``: a bound already known (e.g. :func:`nlpsec.upper_bound`'s). The
+        chain only helps once its own bound is below it, so the loop also stops when, at
+        the rate of its last rounds, it would not get there within the time left (checked
+        after ``STALL_AFTER`` seconds: its first rounds are not a rate).
+
         Returns the state after the last round (its ``value`` is the best bound so far)."""
         t0 = time.perf_counter()
+        # cells split in the last round are valued by then (looser where the limit cut a
+        # branch and bound: still valid)
+        self.deadline = t0 + time_limit
+        history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
         while True:
             total, through, path = self._chains()
@@ -244,6 +256,13 @@ class ChainRelaxation:
                      self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes)
             elapsed = time.perf_counter() - t0
             if self.best_value <= target or elapsed > time_limit or self.cells.shape[0] == 0:
+                break
+            history.append((elapsed, self.best_value))
+            if (useful_below is not None and elapsed >= min(STALL_AFTER, 0.5 * time_limit)
+                    and _stalled(history, useful_below, time_limit - elapsed)):
+                log.info("chain: stopped at %.6f, above the known bound %.6f, and not getting there "
+                         "in the %.1f s left at its current rate", self.best_value, useful_below,
+                         time_limit - elapsed)
                 break
             # split the cells whose best chain is in the upper part of the slack
             size = np.maximum(self.cells[:, 1] - self.cells[:, 0], self.cells[:, 3] - self.cells[:, 2])
@@ -317,3 +336,24 @@ def _compatible(A: np.ndarray, B: np.ndarray, reach2: float, chunk: int = 4_000_
     if not ii:
         return np.zeros(0, int), np.zeros(0, int)
     return np.concatenate(ii), np.concatenate(jj)
+
+
+#: Seconds the chain runs before :func:`_stalled` may stop it. On issue 10's turning
+#: geometry (T = 67 s) its bound drops below the first bound after 5 s and stalls after
+#: 14 s; on the paper's T = 42 s it stays above the first bound for the whole minute.
+STALL_AFTER = 10.0
+
+
+def _stalled(history: list[tuple[float, float]], goal: float, time_left: float) -> bool:
+    """True when the bound, still above ``goal``, would not reach it in ``time_left`` [s]
+    at the rate of the last half of the rounds (at least 3 rounds in)."""
+    if len(history) < 3:
+        return False
+    t1, v1 = history[-1]
+    if not math.isfinite(v1) or v1 <= goal:
+        return False
+    t0, v0 = history[len(history) // 2 - 1]
+    if not math.isfinite(v0) or t1 <= t0:
+        return False
+    rate = (v0 - v1) / (t1 - t0)      # bound decrease per second
+    return rate <= 0 or (v1 - goal) / rate > time_left

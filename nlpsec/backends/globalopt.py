@@ -48,6 +48,13 @@ __all__ = ["solve", "via_point_design", "budget_power", "dual_pruned_power"]
 
 log = logging.getLogger(__name__)
 
+#: Fractions of ``time_limit`` by which the first bound and the multi-start must end.
+BOUND_SHARE = 0.5
+SEARCH_SHARE = 0.8
+#: Fraction of ``time_limit`` kept back from the chain relaxation: its last round runs
+#: past its own limit (0.6 s at 55k cells on issue 10's T = 67 s geometry).
+CHAIN_RESERVE = 0.03
+
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
              "sca": True, "bound_options": None}
 
@@ -188,9 +195,12 @@ def solve(
     **options
         ``tol`` (relative, default 1e-3) and ``atol`` (bits/channel use, default 1e-5):
         the run stops with status ``optimal`` once upper_bound - aesr <=
-        max(tol * upper_bound, atol). ``time_limit`` [s] (default 60): the chain
-        relaxation, the SCA and the seeded starts stop when it is spent (the first bound
-        and the multi-start always run); then the status is ``max_iter``. ``chain`` (default
+        max(tol * upper_bound, atol). ``time_limit`` [s] (default 60) covers the whole
+        run: the first bound gets up to half of it (``BOUND_SHARE``; a looser but valid
+        bound when it is cut), the multi-start stops taking new starts at
+        ``SEARCH_SHARE`` of it, and the SCA, the seeded starts and the chain relaxation
+        run while it lasts (an Ipopt solve starts only if the longest one so far still
+        fits); then the status is ``max_iter``. ``chain`` (default
         True) turns the chain relaxation on; ``sca`` (default True) adds the paper's
         Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
         ``seeds`` (default 4): how many of the
@@ -221,6 +231,7 @@ def solve(
     t0 = time.perf_counter()
     deadline = t0 + limit
 
+    bound_options.setdefault("time_limit", BOUND_SHARE * limit)
     bound = upper_bound(scenario, **bound_options)
     ub = bound.value
     # candidates are checked at the bound's own tolerance, so the bound covers each of them
@@ -245,18 +256,35 @@ def solve(
     consider(line_segment(scenario), np.zeros(scenario.N), "zero power")
     if user is not None:
         consider(*user, "init")
+    longest = [0.0]   # the longest single Ipopt refinement so far [s]
+
+    def fits() -> bool:
+        return time.perf_counter() + longest[0] < deadline
+
+    def ipopt_from(q, P):
+        t = time.perf_counter()
+        r = _solve_nlp(scenario, starts=1, seed=seed, workers=1, init=(q, P))
+        longest[0] = max(longest[0], time.perf_counter() - t)
+        return r
+
     def refine_from(q, P, how: str) -> None:
         consider(q, P, how)
-        if time.perf_counter() < deadline:
-            r = _solve_nlp(scenario, starts=1, seed=seed, workers=1, init=(q, P))
+        if fits():
+            r = ipopt_from(q, P)
             consider(r.trajectory, r.power, how + " + ipopt")
+
+    search_end = t0 + SEARCH_SHARE * limit
+
+    def search_callback(r) -> bool:   # the user's callback, and the time limit
+        return bool(callback is not None and callback(r)) or time.perf_counter() > search_end
 
     nlp_sol = None
     if not closed():
-        nlp_sol = _solve_nlp(scenario, starts=starts, seed=seed, workers=workers, init=init, callback=callback)
+        nlp_sol = _solve_nlp(scenario, starts=starts, seed=seed, workers=workers, init=init,
+                             callback=search_callback)
         consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
         log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
-    if not closed() and opts["sca"] and time.perf_counter() < deadline:
+    if not closed() and opts["sca"] and fits():
         # the paper's Algorithm 1 lands elsewhere than Ipopt's starts on some geometries
         # (a random one: SCA 0.0292 where the 32-start NLP found 0.0119)
         from .. import solve as facade
@@ -276,8 +304,8 @@ def solve(
             if P1 is not None:
                 consider(c[1], P1, c[3] + ", dual-pruned")
         value1, q1, P1, how1 = max(cands, key=lambda c: c[0])
-        if value1 > value0 and not closed() and time.perf_counter() < deadline:
-            r = _solve_nlp(scenario, starts=1, seed=seed, workers=1, init=(q1, P1))
+        if value1 > value0 and not closed() and fits():
+            r = ipopt_from(q1, P1)
             consider(r.trajectory, r.power, how1 + " + ipopt")
         if best_value() <= value0:
             break
@@ -289,7 +317,7 @@ def solve(
         for k in order[: opts["seeds"]]:
             if not np.isfinite(bound.slot_lower[k]) or bound.slot_lower[k] <= 0:
                 continue
-            if time.perf_counter() > deadline:
+            if not fits():
                 break
             d = via_point_design(scenario, int(k), pts[k, :2])
             if d is not None:
@@ -301,10 +329,13 @@ def solve(
         while not closed() and time.perf_counter() < deadline:
             inc = max(best_value(), 0.0)
             target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
-            chain_state = chain.refine(inc, target=target, time_limit=max(0.0, deadline - time.perf_counter()))
+            # a reserve for the round that ends after the limit (its chain DP) and the result
+            left = deadline - time.perf_counter() - CHAIN_RESERVE * limit
+            chain_state = chain.refine(inc, target=target, time_limit=max(0.0, left),
+                                       useful_below=ub)
             ub = min(ub, chain_state.value)
             log.info("global: chain bound %.6f, incumbent %.6f, cells %d", ub, inc, chain_state.cells)
-            if chain_state.path is not None and not closed() and time.perf_counter() < deadline:
+            if chain_state.path is not None and not closed() and fits():
                 anchor = max(cands, key=lambda c: c[0])[1]
                 q = _feasible_blend(scenario, chain_state.path, anchor)
                 if q is not None:

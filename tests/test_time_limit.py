@@ -1,0 +1,70 @@
+"""Time limits of the certified bound and of backend "global": a limit cuts the work, never
+the validity (a cut bound is looser and still above every feasible design), and the status
+says that the limit was hit. Wall times themselves are measured in benchmarks/bench_global.py.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from nlpsec import Scenario, aesr, solve, upper_bound
+from nlpsec.chain import _stalled
+
+from conftest import REFERENCE, assert_valid_solution, random_designs
+
+
+def test_a_cut_bound_is_valid_and_says_so(paper42):
+    b = upper_bound(paper42, time_limit=0.05)
+    assert b.status == "max_iter" and "time limit" in b.message
+    assert b.params["time_limit"] == 0.05
+    assert math.isfinite(b.value)
+    best = max(aesr(paper42, q, p) for q, p in random_designs(paper42, np.random.default_rng(3), 20))
+    assert b.value >= max(best, REFERENCE["nlp"]["jtpo"]["T42_L400"])
+
+
+@pytest.mark.parametrize("value", [0, -1.0, math.nan, True, "10"])
+def test_bad_time_limit_names_the_field(paper42, value):
+    with pytest.raises(ValueError, match="time_limit"):
+        upper_bound(paper42, time_limit=value)
+
+
+def test_stall_rule():
+    # too few rounds, or already below the goal, or an infinite bound: never stalled
+    assert not _stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, time_left=100.0)
+    assert not _stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, time_left=100.0)
+    assert not _stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, time_left=100.0)
+    # no progress over the last half: stalled
+    assert _stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, time_left=100.0)
+    # 0.1 per second from 1.5 to 1.0 needs 5 s: stalled with 4 s left, not with 6 s
+    hist = [(1.0, 1.7), (2.0, 1.6), (3.0, 1.5)]
+    assert _stalled(hist, goal=1.0, time_left=4.0)
+    assert not _stalled(hist, goal=1.0, time_left=6.0)
+
+
+def test_global_within_a_short_limit_returns_a_covered_design(paper42):
+    sol = solve(paper42, backend="global", time_limit=3.0)
+    assert_valid_solution(sol)
+    assert sol.status == "max_iter"         # 0.1 % at T = 42 s is not certified in 3 s
+    assert sol.upper_bound >= sol.aesr > 0.0
+    assert sol.certified_gap == pytest.approx((sol.upper_bound - sol.aesr) / sol.upper_bound)
+    assert sol.info["bound_status"] == "max_iter"
+
+
+def test_global_passes_its_own_bound_limit_unless_given(monkeypatch, paper60):
+    import nlpsec
+
+    seen = {}
+    real = nlpsec.upper_bound
+
+    def spy(scenario, **kw):
+        seen.update(kw)
+        return real(scenario, **kw)
+
+    monkeypatch.setattr(nlpsec, "upper_bound", spy)
+    s = Scenario.paper(T=25.0)        # a short route: the bound and the search are quick
+    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False)
+    assert seen["time_limit"] == pytest.approx(4.0)
+    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False,
+          bound_options={"time_limit": 1.0})
+    assert seen["time_limit"] == 1.0
