@@ -129,8 +129,8 @@ class ChainRelaxation:
                 for j in range(k):
                     cells.append((tx[i], tx[i + 1], ty[j], ty[j + 1]))
                     slots.append(n)
-        self.cells = np.asarray(cells, dtype=float)
         self.slot = np.asarray(slots, dtype=int)
+        self.cells = _shrink_to_set(self.s, self.slot, np.asarray(cells, dtype=float))
         self.value = self._values(self.slot, self.cells)
         self._drop(np.isneginf(self.value))   # certified empty
 
@@ -237,6 +237,7 @@ class ChainRelaxation:
         self.deadline = t0 + time_limit
         history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
+        round_start = t0
         while True:
             total, through, path = self._chains()
             self.rounds += 1
@@ -255,7 +256,11 @@ class ChainRelaxation:
             log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d",
                      self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes)
             elapsed = time.perf_counter() - t0
-            if self.best_value <= target or elapsed > time_limit or self.cells.shape[0] == 0:
+            last_round, round_start = time.perf_counter() - round_start, time.perf_counter()
+            # the next round has more cells: about twice as long (rounds 5 -> 6 of the
+            # paper's T = 25 s, L = 100: 8.0 s -> 14.4 s), and its chain DP cannot be cut
+            if (self.best_value <= target or elapsed + 2.0 * last_round > time_limit
+                    or self.cells.shape[0] == 0):
                 break
             history.append((elapsed, self.best_value))
             if (useful_below is not None and elapsed >= min(STALL_AFTER, 0.5 * time_limit)
@@ -296,12 +301,36 @@ class ChainRelaxation:
             np.column_stack([c[:, 0], xm, ym, c[:, 3]]), np.column_stack([xm, c[:, 1], ym, c[:, 3]]),
         ])
         kslot = np.tile(sl, 4)
+        kids = _shrink_to_set(self.s, kslot, kids)
         kval = np.minimum(self._values(kslot, kids), np.tile(parent, 4))   # a child is inside its parent
         self._drop(mask)
         self.cells = np.concatenate([self.cells, kids])
         self.slot = np.concatenate([self.slot, kslot])
         self.value = np.concatenate([self.value, kval])
         self._drop(np.isneginf(self.value))   # certified empty
+
+
+def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int = 2) -> np.ndarray:
+    """Each cell (rows x0, x1, y0, y1 [m]) shrunk to a box that still contains its part
+    of S_n (slot n = ``slot``): within the rows y0..y1 a disc of centre c and radius r
+    spans |x - c_x| <= sqrt(r² - dy²), dy the rows' distance to c_y, and the same with x
+    and y swapped, for both discs, ``sweeps`` times. Only points outside S_n are cut, so
+    every feasible point stays in its cell, and the compatibility test (distance between
+    boxes) no longer counts the part of a boundary cell that lies outside the set, which
+    is where the tips of the sets, the turn, are. A cell whose part is empty comes back
+    degenerate (zero width), and the branch and bound of its value certifies it empty.
+    """
+    x0, x1, y0, y1 = (cells[:, k].copy() for k in range(4))
+    for _ in range(sweeps):
+        for c, r in s.discs:
+            rr = r[slot] * (1 + 1e-9) + 1e-9      # outward: the cut never takes a set point
+            for lo_a, hi_a, lo_b, hi_b, ca, cb in ((x0, x1, y0, y1, c[0], c[1]), (y0, y1, x0, x1, c[1], c[0])):
+                db = np.maximum(np.maximum(lo_b - cb, cb - hi_b), 0.0)
+                half = np.sqrt(np.maximum(rr * rr - db * db, 0.0)) * (1 + 1e-9) + 1e-9
+                new_lo, new_hi = np.maximum(lo_a, ca - half), np.minimum(hi_a, ca + half)
+                empty = (db > rr) | (new_lo > new_hi)
+                lo_a[:], hi_a[:] = np.where(empty, lo_a, new_lo), np.where(empty, lo_a, new_hi)
+    return np.column_stack([x0, x1, y0, y1])
 
 
 def _compatible(A: np.ndarray, B: np.ndarray, reach2: float, chunk: int = 4_000_000):

@@ -68,3 +68,37 @@ def test_global_passes_its_own_bound_limit_unless_given(monkeypatch, paper60):
     solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False,
           bound_options={"time_limit": 1.0})
     assert seen["time_limit"] == 1.0
+
+
+# ---- the chain's cells shrunk to the reachable sets (soundness) ---------------------
+
+@pytest.mark.parametrize("seed", range(3))
+def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
+    from nlpsec.bound import _Slots
+    from nlpsec.chain import _shrink_to_set
+
+    s = _Slots.of(Scenario.paper(T=25.0), 1e-6)
+    rng = np.random.default_rng(seed)
+    k = 4000
+    slot = rng.integers(0, s.N, k)
+    x_lo, x_hi, y_lo, y_hi = (a[slot] for a in s.bounding_box())
+    # random boxes around the sets' bounding boxes, many on their boundary
+    x0 = x_lo + (x_hi - x_lo) * rng.uniform(-0.2, 1.0, k)
+    y0 = y_lo + (y_hi - y_lo) * rng.uniform(-0.2, 1.0, k)
+    w = rng.exponential(5.0, k)
+    cells = np.column_stack([x0, x0 + w, y0, y0 + w * rng.uniform(0.2, 5.0, k)])
+    out = _shrink_to_set(s, slot, cells)
+    assert np.all(out[:, 0] >= cells[:, 0]) and np.all(out[:, 1] <= cells[:, 1])
+    assert np.all(out[:, 2] >= cells[:, 2]) and np.all(out[:, 3] <= cells[:, 3])
+    # points of the cell that lie in S_n (both discs) must lie in the shrunk cell
+    u, v = rng.random((2, k, 200))
+    px = cells[:, [0]] + (cells[:, [1]] - cells[:, [0]]) * u
+    py = cells[:, [2]] + (cells[:, [3]] - cells[:, [2]]) * v
+    inside = np.ones(px.shape, dtype=bool)
+    for c, r in s.discs:
+        inside &= (px - c[0]) ** 2 + (py - c[1]) ** 2 <= r[slot][:, None] ** 2
+    kept = ((px >= out[:, [0]]) & (px <= out[:, [1]]) & (py >= out[:, [2]]) & (py <= out[:, [3]]))
+    assert inside.any() and np.all(kept[inside])
+    # and the shrinking does something: some boundary cells lose area
+    area = lambda c: (c[:, 1] - c[:, 0]) * (c[:, 3] - c[:, 2])  # noqa: E731
+    assert np.mean(area(out) < 0.99 * area(cells)) > 0.1
