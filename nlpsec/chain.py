@@ -35,6 +35,13 @@ Cells whose best chain is in the top quarter of the remaining slack are split in
 only where the path can still go, and stay large elsewhere. Each round's value is a
 valid bound; the smallest is kept.
 
+Idle slots: a slot whose cells are all worth at most ``IDLE_VALUE`` (no positive rate
+anywhere in its set, as for most slots of a short flight) leaves the dynamic programme.
+Its largest cell value is added as a constant, and its neighbours in the chain become
+compatible when their boxes are at most k v_max dt apart, k the number of moves between
+them: a relaxation (the idle slots' own sets are dropped), so still a valid bound, with
+the cells spent where the value is.
+
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
 """
@@ -59,6 +66,9 @@ log = logging.getLogger(__name__)
 INITIAL_SPLITS = 8
 #: Cells whose best chain is above threshold + this fraction of the slack are split.
 SPLIT_FRACTION = 0.75
+#: A slot whose cells are all at most this [bits/channel use] leaves the chain (its
+#: bound enters as a constant): far below the tolerances, above the rounding margins.
+IDLE_VALUE = 1e-9
 #: At most this many cells are split per round, so that a round (and the time limit's
 #: granularity) stays short.
 MAX_SPLITS_PER_ROUND = 4000
@@ -133,6 +143,16 @@ class ChainRelaxation:
         self.cells = _shrink_to_set(self.s, self.slot, np.asarray(cells, dtype=float))
         self.value = self._values(self.slot, self.cells)
         self._drop(np.isneginf(self.value))   # certified empty
+        # slots with no cell above IDLE_VALUE leave the chain: each adds at most its
+        # largest cell value (a constant), and the moves across them become one move
+        # of several steps (a relaxation: their own sets are dropped). On short flights
+        # most slots have no positive rate anywhere (paper T = 25 s: 18 of 25).
+        top = np.full(N, -np.inf)
+        np.maximum.at(top, self.slot, self.value)
+        idle = np.isfinite(top) & (top <= IDLE_VALUE)
+        self.idle_sum = float(np.sum(np.maximum(top[idle], 0.0)))
+        self.active = np.flatnonzero(~idle & (top > -np.inf))
+        self._drop(idle[self.slot])
 
     # ---- pieces --------------------------------------------------------------
     def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:
@@ -157,54 +177,63 @@ class ChainRelaxation:
     def _chains(self):
         """Forward and backward chain values per cell, and the best chain's cells."""
         N = self.s.N
+        act = self.active
+        if act.size == 0:   # every slot idle: the chain sum is the idle constant
+            return self.idle_sum, np.zeros(0), None
         order = np.argsort(self.slot, kind="stable")
         self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
         starts = np.searchsorted(self.slot, np.arange(N + 1))
-        reach2 = (self.s.step_relaxed * (1 + _REL)) ** 2
         pairs = []
-        for n in range(N - 1):
-            a0, a1, b0, b1 = starts[n], starts[n + 1], starts[n + 1], starts[n + 2]
-            pairs.append(_compatible(self.cells[a0:a1], self.cells[b0:b1], reach2))
+        for n, m in zip(act[:-1], act[1:]):
+            reach2 = ((m - n) * self.s.step_relaxed * (1 + _REL)) ** 2   # m - n moves
+            pairs.append(_compatible(self.cells[starts[n]:starts[n + 1]], self.cells[starts[m]:starts[m + 1]],
+                                     reach2))
         F = np.full(self.slot.size, -np.inf)
         Bk = np.full(self.slot.size, -np.inf)
-        F[starts[0]:starts[1]] = self.value[starts[0]:starts[1]]
+        first, last = act[0], act[-1]
+        F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
         arg = np.full(self.slot.size, -1)
-        for n in range(N - 1):
-            i, j = pairs[n]
-            a0, b0, b1 = starts[n], starts[n + 1], starts[n + 2]
+        for k, (n, m) in enumerate(zip(act[:-1], act[1:])):
+            i, j = pairs[k]
+            a0, b0, b1 = starts[n], starts[m], starts[m + 1]
             prev = np.full(b1 - b0, -np.inf)
             src = np.full(b1 - b0, -1)
             if i.size:
                 vals = F[a0 + i]
                 o = np.lexsort((vals, j))          # by j, then value: the last of each j is its max
-                last = np.r_[j[o][1:] != j[o][:-1], True]
-                prev[j[o][last]] = vals[o][last]
-                src[j[o][last]] = a0 + i[o][last]
+                top = np.r_[j[o][1:] != j[o][:-1], True]
+                prev[j[o][top]] = vals[o][top]
+                src[j[o][top]] = a0 + i[o][top]
             F[b0:b1] = self.value[b0:b1] + prev
             arg[b0:b1] = src
-        Bk[starts[N - 1]:starts[N]] = self.value[starts[N - 1]:starts[N]]
-        for n in range(N - 2, -1, -1):
-            i, j = pairs[n]
-            a0, a1, b0 = starts[n], starts[n + 1], starts[n + 1]
+        Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
+        for k in range(act.size - 2, -1, -1):
+            n, m = act[k], act[k + 1]
+            i, j = pairs[k]
+            a0, a1, b0 = starts[n], starts[n + 1], starts[m]
             nxt = np.full(a1 - a0, -np.inf)
             if i.size:
                 np.maximum.at(nxt, i, Bk[b0 + j])
             Bk[a0:a1] = self.value[a0:a1] + nxt
-        last_slot = slice(starts[N - 1], starts[N])
+        last_slot = slice(starts[last], starts[last + 1])
         total = float(np.max(F[last_slot], initial=-np.inf))
         path = None
         if math.isfinite(total):
-            k = starts[N - 1] + int(np.argmax(F[last_slot]))
+            k = starts[last] + int(np.argmax(F[last_slot]))
             idx = [k]
-            for _ in range(N - 1):
+            for _ in range(act.size - 1):
                 k = arg[k]
                 idx.append(k)
-            idx = idx[::-1]
-            c = self.cells[idx]
-            path = np.column_stack([0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])])
-        through = F + Bk - self.value
+            c = self.cells[idx[::-1]]
+            # the idle slots' points: straight between their neighbours (and the ends)
+            at = np.r_[0, act, N - 1]
+            pts = np.vstack([self.scenario.q_start, np.column_stack(
+                [0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])]), self.scenario.q_end])
+            n = np.arange(N)
+            path = np.column_stack([np.interp(n, at, pts[:, 0]), np.interp(n, at, pts[:, 1])])
+        through = F + Bk - self.value + self.idle_sum
         through = np.where(np.isfinite(self.value), through, np.where(self.value > 0, np.inf, -np.inf))
-        return total, through, path
+        return total + self.idle_sum, through, path
 
     def _to_aesr(self, total_sum: float) -> float:
         """(1 - eps_b) [λ P_bar + total / N], rounded outward (sum units -> AESR)."""
