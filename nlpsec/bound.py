@@ -519,7 +519,10 @@ def upper_bound(
             message="Eve is at least as close as Bob at every reachable point: no design has a positive rate",
         )
     deadline = None if time_limit is None else t0 + float(time_limit)
-    out_of_time = lambda: deadline is not None and time.perf_counter() > deadline  # noqa: E731
+
+    def out_of_time() -> bool:
+        return deadline is not None and time.perf_counter() > deadline
+
     limits = dict(atol=atol, max_boxes=max_boxes, max_rounds=max_rounds, deadline=deadline)
     coarse = max(rtol, COARSE_RTOL)
     evals: dict[tuple[float, float], tuple] = {}

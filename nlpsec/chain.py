@@ -51,6 +51,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from itertools import pairwise
 from dataclasses import dataclass
 
 import numpy as np
@@ -184,7 +185,7 @@ class ChainRelaxation:
         self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
         starts = np.searchsorted(self.slot, np.arange(N + 1))
         pairs = []
-        for n, m in zip(act[:-1], act[1:]):
+        for n, m in pairwise(act):
             reach2 = ((m - n) * self.s.step_relaxed * (1 + _REL)) ** 2   # m - n moves
             pairs.append(_compatible(self.cells[starts[n]:starts[n + 1]], self.cells[starts[m]:starts[m + 1]],
                                      reach2))
@@ -193,7 +194,7 @@ class ChainRelaxation:
         first, last = act[0], act[-1]
         F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
         arg = np.full(self.slot.size, -1)
-        for k, (n, m) in enumerate(zip(act[:-1], act[1:])):
+        for k, (n, m) in enumerate(pairwise(act)):
             i, j = pairs[k]
             a0, b0, b1 = starts[n], starts[m], starts[m + 1]
             prev = np.full(b1 - b0, -np.inf)

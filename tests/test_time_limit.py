@@ -100,5 +100,7 @@ def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
     kept = ((px >= out[:, [0]]) & (px <= out[:, [1]]) & (py >= out[:, [2]]) & (py <= out[:, [3]]))
     assert inside.any() and np.all(kept[inside])
     # and the shrinking does something: some boundary cells lose area
-    area = lambda c: (c[:, 1] - c[:, 0]) * (c[:, 3] - c[:, 2])  # noqa: E731
+    def area(c):
+        return (c[:, 1] - c[:, 0]) * (c[:, 3] - c[:, 2])
+
     assert np.mean(area(out) < 0.99 * area(cells)) > 0.1
