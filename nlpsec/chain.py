@@ -262,14 +262,12 @@ class ChainRelaxation:
 
         Returns the state after the last round (its ``value`` is the best bound so far)."""
         t0 = time.perf_counter()
-        # cells split in the last round are valued by then (looser where the limit cut a
-        # branch and bound: still valid)
-        self.deadline = t0 + time_limit
         history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
-        round_start = t0
         while True:
+            t_dp = time.perf_counter()
             total, through, path = self._chains()
+            dp_time = time.perf_counter() - t_dp
             self.rounds += 1
             bound_sum = max(total, self.pruned_max)
             value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
@@ -283,15 +281,18 @@ class ChainRelaxation:
                 self.pruned += int(np.count_nonzero(dead))
                 self._drop(dead)
                 through = through[~dead]
-            log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d",
-                     self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes)
+            log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d, DP %.2f s",
+                     self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes,
+                     dp_time)
             elapsed = time.perf_counter() - t0
-            last_round, round_start = time.perf_counter() - round_start, time.perf_counter()
-            # the next round has more cells: about twice as long (rounds 5 -> 6 of the
-            # paper's T = 25 s, L = 100: 8.0 s -> 14.4 s), and its chain DP cannot be cut
-            if (self.best_value <= target or elapsed + 2.0 * last_round > time_limit
+            # the chain DP of the next round cannot be cut, and it has up to twice the cells,
+            # so about four times the compatible pairs (issue 10's T = 67 s geometry: 0.36 s
+            # -> 1.44 s from round 4 to 5): allow it that, and stop the branch and bounds of
+            # the new cells in time for it (their values looser, still valid)
+            if (self.best_value <= target or elapsed + 4.0 * dp_time > time_limit
                     or self.cells.shape[0] == 0):
                 break
+            self.deadline = t0 + time_limit - 4.0 * dp_time
             history.append((elapsed, self.best_value))
             if (useful_below is not None and elapsed >= min(STALL_AFTER, 0.5 * time_limit)
                     and _stalled(history, useful_below, time_limit - elapsed)):
