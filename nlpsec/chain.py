@@ -67,6 +67,9 @@ log = logging.getLogger(__name__)
 INITIAL_SPLITS = 8
 #: Cells whose best chain is above threshold + this fraction of the slack are split.
 SPLIT_FRACTION = 0.75
+#: The new cells' branch-and-bound tolerance is this share of the relative gap left
+#: (at least ``cell_rtol``, at most 1 %).
+GAP_SHARE = 0.05
 #: A slot whose cells are all at most this [bits/channel use] leaves the chain (its
 #: bound enters as a constant): far below the tolerances, above the rounding margins.
 IDLE_VALUE = 1e-9
@@ -118,6 +121,7 @@ class ChainRelaxation:
         self.lam = float(lam)
         self.s = _Slots.of(scenario, feas_tol)
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
+        self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.min_size = float(min_size)
         self.max_boxes = int(max_boxes)
         self.boxes = 0
@@ -163,7 +167,7 @@ class ChainRelaxation:
         for a in range(0, slot.size, chunk):
             sl, c = slot[a:a + chunk], cells[a:a + chunk]
             piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
-            bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.cell_rtol, atol=self.cell_atol,
+            bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.rtol_now, atol=self.cell_atol,
                                    max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
                                    deadline=self.deadline)
             self.boxes += bb["boxes"]
@@ -184,37 +188,28 @@ class ChainRelaxation:
         order = np.argsort(self.slot, kind="stable")
         self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
         starts = np.searchsorted(self.slot, np.arange(N + 1))
-        pairs = []
-        for n, m in pairwise(act):
-            reach2 = ((m - n) * self.s.step_relaxed * (1 + _REL)) ** 2   # m - n moves
-            pairs.append(_compatible(self.cells[starts[n]:starts[n + 1]], self.cells[starts[m]:starts[m + 1]],
-                                     reach2))
+
+        def cells_of(n):
+            return self.cells[starts[n]:starts[n + 1]]
+
+        def reach2(n, m):   # m - n moves
+            return ((m - n) * self.s.step_relaxed * (1 + _REL)) ** 2
+
         F = np.full(self.slot.size, -np.inf)
         Bk = np.full(self.slot.size, -np.inf)
         first, last = act[0], act[-1]
         F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
         arg = np.full(self.slot.size, -1)
-        for k, (n, m) in enumerate(pairwise(act)):
-            i, j = pairs[k]
+        for n, m in pairwise(act):
             a0, b0, b1 = starts[n], starts[m], starts[m + 1]
-            prev = np.full(b1 - b0, -np.inf)
-            src = np.full(b1 - b0, -1)
-            if i.size:
-                vals = F[a0 + i]
-                o = np.lexsort((vals, j))          # by j, then value: the last of each j is its max
-                top = np.r_[j[o][1:] != j[o][:-1], True]
-                prev[j[o][top]] = vals[o][top]
-                src[j[o][top]] = a0 + i[o][top]
+            prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m))
             F[b0:b1] = self.value[b0:b1] + prev
-            arg[b0:b1] = src
+            arg[b0:b1] = np.where(src >= 0, a0 + src, -1)
         Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
         for k in range(act.size - 2, -1, -1):
             n, m = act[k], act[k + 1]
-            i, j = pairs[k]
             a0, a1, b0 = starts[n], starts[n + 1], starts[m]
-            nxt = np.full(a1 - a0, -np.inf)
-            if i.size:
-                np.maximum.at(nxt, i, Bk[b0 + j])
+            nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m))
             Bk[a0:a1] = self.value[a0:a1] + nxt
         last_slot = slice(starts[last], starts[last + 1])
         total = float(np.max(F[last_slot], initial=-np.inf))
@@ -264,6 +259,7 @@ class ChainRelaxation:
         t0 = time.perf_counter()
         history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
+        prev_dp = 0.0
         while True:
             t_dp = time.perf_counter()
             total, through, path = self._chains()
@@ -285,14 +281,21 @@ class ChainRelaxation:
                      self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes,
                      dp_time)
             elapsed = time.perf_counter() - t0
-            # the chain DP of the next round cannot be cut, and it has up to twice the cells,
-            # so about four times the compatible pairs (issue 10's T = 67 s geometry: 0.36 s
-            # -> 1.44 s from round 4 to 5): allow it that, and stop the branch and bounds of
-            # the new cells in time for it (their values looser, still valid)
-            if (self.best_value <= target or elapsed + 4.0 * dp_time > time_limit
+            # the chain DP of the next round cannot be cut and has more cells: allow it this
+            # one's time times the last growth (1.5x to 4x; 2x on the paper's T = 25 s, up
+            # to 4x on issue 10's T = 67 s), and stop the branch and bounds of the new cells
+            # in time for it (their values looser, still valid)
+            growth = 4.0 if prev_dp <= 0 else min(max(dp_time / prev_dp, 1.5), 4.0)
+            next_dp, prev_dp = growth * dp_time, dp_time
+            if (self.best_value <= target or elapsed + next_dp > time_limit
                     or self.cells.shape[0] == 0):
                 break
-            self.deadline = t0 + time_limit - 4.0 * dp_time
+            self.deadline = t0 + time_limit - next_dp
+            # new cells need values only as exact as the gap left: a cell's looseness adds
+            # at most its rtol to the chain sum's relative value (T = 67 s: gap 4-7 %)
+            if incumbent > 0 and math.isfinite(self.best_value):
+                gap = (self.best_value - incumbent) / self.best_value
+                self.rtol_now = min(max(self.cell_rtol, GAP_SHARE * gap), 1e-2)
             history.append((elapsed, self.best_value))
             if (useful_below is not None and elapsed >= min(STALL_AFTER, 0.5 * time_limit)
                     and _stalled(history, useful_below, time_limit - elapsed)):
@@ -364,38 +367,35 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
     return np.column_stack([x0, x1, y0, y1])
 
 
-def _compatible(A: np.ndarray, B: np.ndarray, reach2: float, chunk: int = 4_000_000):
-    """Index pairs (i, j) of boxes A[i], B[j] (rows x0, x1, y0, y1) whose distance is at
-    most sqrt(reach2) (distance between boxes, rounded to keep every feasible move)."""
-    if A.shape[0] == 0 or B.shape[0] == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    order = np.argsort(B[:, 0], kind="stable")
-    Bs = B[order]
-    reach = math.sqrt(reach2)
-    wmax = float(np.max(Bs[:, 1] - Bs[:, 0]))
-    # candidates by x: B.x0 in [A.x0 - reach - wmax, A.x1 + reach]
-    lo = np.searchsorted(Bs[:, 0], A[:, 0] - reach - wmax, side="left")
-    hi = np.searchsorted(Bs[:, 0], A[:, 1] + reach, side="right")
-    counts = hi - lo
-    ii, jj = [], []
-    a = 0
-    while a < A.shape[0]:
-        # a block of A rows whose candidate pairs fit the chunk
-        c = np.cumsum(counts[a:])
-        b = a + max(1, int(np.searchsorted(c, chunk, side="right")))
-        i = np.repeat(np.arange(a, b), counts[a:b])
-        if i.size:
-            offs = np.arange(i.size) - np.repeat(np.cumsum(counts[a:b]) - counts[a:b], counts[a:b])
-            j = lo[i] + offs
-            dx = np.maximum(np.maximum(Bs[j, 0] - A[i, 1], A[i, 0] - Bs[j, 1]), 0.0)
-            dy = np.maximum(np.maximum(Bs[j, 2] - A[i, 3], A[i, 2] - Bs[j, 3]), 0.0)
-            ok = (dx * dx + dy * dy) * (1 - _REL) <= reach2
-            ii.append(i[ok])
-            jj.append(order[j[ok]])
-        a = b
-    if not ii:
-        return np.zeros(0, int), np.zeros(0, int)
-    return np.concatenate(ii), np.concatenate(jj)
+def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
+                    work: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
+    at most sqrt(reach2) from it (-inf if none) and that i (-1 if none).
+
+    The same maximum as over every compatible pair, without listing the pairs: the A
+    boxes are tried in decreasing order of FA, a block at a time, and a B box is done at
+    its first compatible one. Pairs are listed only for the B boxes not done yet, so the
+    cost is about |B| x (the rank of its best A box), far below |A| x |B| where the best
+    cells are central (short flights: 34k cells, 14 s per DP with all pairs).
+    """
+    best = np.full(B.shape[0], -np.inf)
+    src = np.full(B.shape[0], -1)
+    order = np.argsort(-FA, kind="stable")
+    order = order[FA[order] > -np.inf]          # -inf cannot be a maximum
+    todo = np.arange(B.shape[0])
+    k = 0
+    while todo.size and k < order.size:
+        blk = order[k:k + max(16, work // todo.size)]
+        k += blk.size
+        Bt, Ab = B[todo], A[blk]
+        dx = np.maximum(np.maximum(Ab[None, :, 0] - Bt[:, None, 1], Bt[:, None, 0] - Ab[None, :, 1]), 0.0)
+        dy = np.maximum(np.maximum(Ab[None, :, 2] - Bt[:, None, 3], Bt[:, None, 2] - Ab[None, :, 3]), 0.0)
+        ok = (dx * dx + dy * dy) * (1 - _REL) <= reach2
+        hit = ok.any(axis=1)
+        first = blk[np.argmax(ok, axis=1)]       # the first compatible box in FA order
+        best[todo[hit]], src[todo[hit]] = FA[first[hit]], first[hit]
+        todo = todo[~hit]
+    return best, src
 
 
 #: Seconds the chain runs before :func:`_stalled` may stop it. On issue 10's turning

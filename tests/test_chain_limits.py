@@ -1,6 +1,7 @@
-"""Time limits of the certified bound and of backend "global": a limit cuts the work, never
-the validity (a cut bound is looser and still above every feasible design), and the status
-says that the limit was hit. Wall times themselves are measured in benchmarks/bench_global.py.
+"""The chain relaxation's pieces, and the time limits of the certified bound and of backend
+"global": a limit cuts the work, never the validity (a cut bound is looser and still above
+every feasible design), and the status says that the limit was hit. Wall times themselves
+are measured in benchmarks/bench_global.py.
 """
 
 import math
@@ -104,3 +105,31 @@ def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
         return (c[:, 1] - c[:, 0]) * (c[:, 3] - c[:, 2])
 
     assert np.mean(area(out) < 0.99 * area(cells)) > 0.1
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
+    from nlpsec.chain import _max_compatible
+
+    rng = np.random.default_rng(seed)
+
+    def boxes(k):
+        x, y = rng.uniform(0, 60, k), rng.uniform(0, 60, k)
+        w, h = rng.exponential(2.0, k), rng.exponential(2.0, k)
+        return np.column_stack([x, x + w, y, y + h])
+
+    A, B = boxes(700), boxes(500)
+    B[:40, :2] += 200.0          # out of reach of every A box
+    FA = rng.normal(size=700)
+    FA[rng.random(700) < 0.1] = -np.inf
+    reach2 = 10.0**2
+    best, src = _max_compatible(A, FA, B, reach2, work=5000)   # small blocks: many rounds
+    dx = np.maximum(np.maximum(A[None, :, 0] - B[:, None, 1], B[:, None, 0] - A[None, :, 1]), 0.0)
+    dy = np.maximum(np.maximum(A[None, :, 2] - B[:, None, 3], B[:, None, 2] - A[None, :, 3]), 0.0)
+    ok = dx * dx + dy * dy <= reach2
+    want = np.where(ok, FA[None, :], -np.inf).max(axis=1)
+    assert np.array_equal(best, want)
+    has = src >= 0
+    assert np.array_equal(has, want > -np.inf) and np.all(FA[src[has]] == best[has])
+    assert np.all(ok[np.flatnonzero(has), src[has]])
+    assert 0 < has.sum() < B.shape[0]     # both outcomes occur
