@@ -115,6 +115,8 @@ def run_case(task: dict) -> dict:
     """Solve every (scheme, backend) of one scenario; never raises for a solver failure."""
     scenario = Scenario.from_dict(task["scenario"])
     rows = []
+    # the bound first: the global backend starts from it instead of computing it again
+    bound = _bound(scenario) if task.get("bound", True) else None
     for scheme in task["schemes"]:
         for backend in task["backends"]:
             if backend == "global" and scheme != "jtpo":
@@ -124,6 +126,8 @@ def run_case(task: dict) -> dict:
                 kw = {"starts": task["starts"], "workers": 1} if backend in ("nlp", "global") else {}
                 if backend == "global":
                     kw["time_limit"] = task.get("time_limit", DEFAULT_TIME_LIMIT)
+                    if isinstance(bound, nlpsec.Bound) and math.isfinite(bound.value):
+                        kw["bound"] = bound
                 sol = solve(scenario, backend=backend, scheme=scheme, seed=task["seed"], **kw)
                 row = _row(scenario, sol)
             except Exception as exc:  # a crash in one solve is that row's status
@@ -134,20 +138,28 @@ def run_case(task: dict) -> dict:
                        "active_last": None}
             rows.append(row)
     case = {"key": task["key"], "scenario": task["scenario"], "rows": rows, **task.get("extra", {})}
-    if task.get("bound", True):
-        case["bound"] = bound_record(scenario)
+    if bound is not None:
+        case["bound"] = bound_record(scenario, bound)
     return case
 
 
-def bound_record(scenario: Scenario) -> dict:
-    """The certified upper bound of one scenario as a plain record; never raises."""
+def _bound(scenario: Scenario):
+    """nlpsec.upper_bound(scenario), or the record of its crash; never raises."""
     t0 = time.perf_counter()
     try:
-        b = nlpsec.upper_bound(scenario)
+        return nlpsec.upper_bound(scenario)
     except Exception as exc:  # a crash is that case's bound status, the solves stand
         return {"value": None, "status": "solver_error", "message": f"{type(exc).__name__}: {exc}",
                 "lam": None, "boxes": 0, "wall_time": time.perf_counter() - t0,
                 "dual_value": None, "pivot_slot": None}
+
+
+def bound_record(scenario: Scenario, b=None) -> dict:
+    """The certified upper bound of one scenario as a plain record (computed unless ``b``,
+    a Bound or a crash record of :func:`_bound`, is given); never raises."""
+    b = _bound(scenario) if b is None else b
+    if isinstance(b, dict):
+        return b
     return {"value": b.value if math.isfinite(b.value) else None, "status": b.status, "message": b.message,
             "lam": b.lam, "boxes": b.boxes, "wall_time": b.wall_time,
             "dual_value": b.params.get("dual_value"), "pivot_slot": b.params.get("pivot_slot")}

@@ -133,3 +133,18 @@ def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
     assert np.array_equal(has, want > -np.inf) and np.all(FA[src[has]] == best[has])
     assert np.all(ok[np.flatnonzero(has), src[has]])
     assert 0 < has.sum() < B.shape[0]     # both outcomes occur
+
+
+def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(monkeypatch):
+    import nlpsec
+
+    s = Scenario.paper(T=25.0)
+    b = upper_bound(s, pivot_evals=0)
+    monkeypatch.setattr(nlpsec, "upper_bound", lambda *a, **k: pytest.fail("the bound was recomputed"))
+    sol = solve(s, backend="global", bound=b, time_limit=5.0, starts=2, sca=False, chain=False)
+    assert_valid_solution(sol)
+    assert sol.info["first_bound"] == b.value and sol.upper_bound <= b.value
+    with pytest.raises(ValueError, match="bound must be a nlpsec.Bound computed for this scenario"):
+        solve(Scenario.paper(T=30.0), backend="global", bound=b)
+    with pytest.raises(ValueError, match="bound must be"):
+        solve(s, backend="global", bound=b.value)

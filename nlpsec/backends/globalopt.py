@@ -56,7 +56,7 @@ SEARCH_SHARE = 0.8
 CHAIN_RESERVE = 0.03
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
-             "sca": True, "bound_options": None}
+             "sca": True, "bound_options": None, "bound": None}
 
 
 def via_point_design(scenario: Scenario, k: int, point) -> tuple[np.ndarray, np.ndarray] | None:
@@ -205,7 +205,9 @@ def solve(
         Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
         ``seeds`` (default 4): how many of the
         relaxation's best slots seed a start; ``bound_options``: a dict passed to
-        :func:`nlpsec.upper_bound`.
+        :func:`nlpsec.upper_bound`; ``bound``: a :class:`nlpsec.Bound` already computed
+        for this scenario (at the default ``feas_tol``), used as the first bound instead
+        of computing it (the harness computes each case's bound once).
 
     Returns
     -------
@@ -231,8 +233,16 @@ def solve(
     t0 = time.perf_counter()
     deadline = t0 + limit
 
+    given = opts["bound"]
+    if given is not None:
+        from ..bound import Bound
+
+        if not isinstance(given, Bound) or given.scenario != scenario:
+            raise ValueError("bound must be a nlpsec.Bound computed for this scenario (upper_bound(scenario))")
+        if given.params.get("feas_tol", 1e-6) != bound_options.get("feas_tol", 1e-6):
+            raise ValueError("bound was computed at another feas_tol than bound_options asks for")
     bound_options.setdefault("time_limit", BOUND_SHARE * limit)
-    bound = upper_bound(scenario, **bound_options)
+    bound = given if given is not None else upper_bound(scenario, **bound_options)
     ub = bound.value
     # candidates are checked at the bound's own tolerance, so the bound covers each of them
     feas_tol = min(float(bound_options.get("feas_tol", 1e-6)), 1e-6)
