@@ -75,7 +75,9 @@ GAP_SHARE = 0.05
 IDLE_VALUE = 1e-9
 #: At most this many cells are split per round, so that a round (and the time limit's
 #: granularity) stays short.
-MAX_SPLITS_PER_ROUND = 4000
+MAX_SPLITS_PER_ROUND = 8000
+#: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
+MAX_CELLS = 150_000
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,7 @@ class ChainRelaxation:
         self.max_boxes = int(max_boxes)
         self.boxes = 0
         self.deadline: float | None = None   # perf_counter() by which refine() must end
+        self.last_dp = 0.0                   # wall time of the last chain DP [s]
         self.rounds = 0
         self.pruned = 0
         self.pruned_max = -math.inf     # largest best-chain value of a pruned cell (sum units)
@@ -246,7 +249,7 @@ class ChainRelaxation:
 
     # ---- the loop ----------------------------------------------------------------
     def refine(self, incumbent: float, *, target: float, time_limit: float,
-               max_cells: int = 60_000, useful_below: float | None = None) -> ChainState:
+               max_cells: int = MAX_CELLS, useful_below: float | None = None) -> ChainState:
         """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
         spent; ``incumbent`` is the AESR of a feasible design (the pruning threshold).
 
@@ -260,10 +263,13 @@ class ChainRelaxation:
         history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
         prev_dp = 0.0
+        if self.rounds and self.last_dp > time_limit:
+            # not even this round's DP fits (a later call with little time left)
+            return self._state(t0)
         while True:
             t_dp = time.perf_counter()
             total, through, path = self._chains()
-            dp_time = time.perf_counter() - t_dp
+            dp_time = self.last_dp = time.perf_counter() - t_dp
             self.rounds += 1
             bound_sum = max(total, self.pruned_max)
             value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
@@ -323,6 +329,9 @@ class ChainRelaxation:
                 split = np.zeros_like(split)
                 split[keep] = True
             self._split(split)
+        return self._state(t0)
+
+    def _state(self, t0: float) -> ChainState:
         return ChainState(value=self.best_value, rounds=self.rounds, cells=int(self.cells.shape[0]),
                           pruned=self.pruned, boxes=self.boxes, path=self.best_path,
                           wall_time=time.perf_counter() - t0)
