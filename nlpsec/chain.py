@@ -35,6 +35,13 @@ Cells whose best chain is in the top quarter of the remaining slack are split in
 only where the path can still go, and stay large elsewhere. Each round's value is a
 valid bound; the smallest is kept.
 
+Idle slots: a slot whose cells are all worth at most ``IDLE_VALUE`` (no positive rate
+anywhere in its set, as for most slots of a short flight) leaves the dynamic programme.
+Its largest cell value is added as a constant, and its neighbours in the chain become
+compatible when their boxes are at most k v_max dt apart, k the number of moves between
+them: a relaxation (the idle slots' own sets are dropped), so still a valid bound, with
+the cells spent where the value is.
+
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
 """
@@ -44,6 +51,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from itertools import pairwise
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,9 +67,17 @@ log = logging.getLogger(__name__)
 INITIAL_SPLITS = 8
 #: Cells whose best chain is above threshold + this fraction of the slack are split.
 SPLIT_FRACTION = 0.75
+#: The new cells' branch-and-bound tolerance is this share of the relative gap left
+#: (at least ``cell_rtol``, at most 1 %).
+GAP_SHARE = 0.05
+#: A slot whose cells are all at most this [bits/channel use] leaves the chain (its
+#: bound enters as a constant): far below the tolerances, above the rounding margins.
+IDLE_VALUE = 1e-9
 #: At most this many cells are split per round, so that a round (and the time limit's
 #: granularity) stays short.
-MAX_SPLITS_PER_ROUND = 4000
+MAX_SPLITS_PER_ROUND = 8000
+#: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
+MAX_CELLS = 150_000
 
 
 @dataclass(frozen=True)
@@ -107,9 +123,12 @@ class ChainRelaxation:
         self.lam = float(lam)
         self.s = _Slots.of(scenario, feas_tol)
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
+        self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.min_size = float(min_size)
         self.max_boxes = int(max_boxes)
         self.boxes = 0
+        self.deadline: float | None = None   # perf_counter() by which refine() must end
+        self.last_dp = 0.0                   # wall time of the last chain DP [s]
         self.rounds = 0
         self.pruned = 0
         self.pruned_max = -math.inf     # largest best-chain value of a pruned cell (sum units)
@@ -128,10 +147,20 @@ class ChainRelaxation:
                 for j in range(k):
                     cells.append((tx[i], tx[i + 1], ty[j], ty[j + 1]))
                     slots.append(n)
-        self.cells = np.asarray(cells, dtype=float)
         self.slot = np.asarray(slots, dtype=int)
+        self.cells = _shrink_to_set(self.s, self.slot, np.asarray(cells, dtype=float))
         self.value = self._values(self.slot, self.cells)
         self._drop(np.isneginf(self.value))   # certified empty
+        # slots with no cell above IDLE_VALUE leave the chain: each adds at most its
+        # largest cell value (a constant), and the moves across them become one move
+        # of several steps (a relaxation: their own sets are dropped). On short flights
+        # most slots have no positive rate anywhere (paper T = 25 s: 18 of 25).
+        top = np.full(N, -np.inf)
+        np.maximum.at(top, self.slot, self.value)
+        idle = np.isfinite(top) & (top <= IDLE_VALUE)
+        self.idle_sum = float(np.sum(np.maximum(top[idle], 0.0)))
+        self.active = np.flatnonzero(~idle & (top > -np.inf))
+        self._drop(idle[self.slot])
 
     # ---- pieces --------------------------------------------------------------
     def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:
@@ -141,8 +170,9 @@ class ChainRelaxation:
         for a in range(0, slot.size, chunk):
             sl, c = slot[a:a + chunk], cells[a:a + chunk]
             piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
-            bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.cell_rtol, atol=self.cell_atol,
-                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1)
+            bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.rtol_now, atol=self.cell_atol,
+                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
+                                   deadline=self.deadline)
             self.boxes += bb["boxes"]
             v = bb["upper"]
             out[a:a + chunk] = np.where(np.isnan(v), np.inf, v)
@@ -155,54 +185,54 @@ class ChainRelaxation:
     def _chains(self):
         """Forward and backward chain values per cell, and the best chain's cells."""
         N = self.s.N
+        act = self.active
+        if act.size == 0:   # every slot idle: the chain sum is the idle constant
+            return self.idle_sum, np.zeros(0), None
         order = np.argsort(self.slot, kind="stable")
         self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
         starts = np.searchsorted(self.slot, np.arange(N + 1))
-        reach2 = (self.s.step_relaxed * (1 + _REL)) ** 2
-        pairs = []
-        for n in range(N - 1):
-            a0, a1, b0, b1 = starts[n], starts[n + 1], starts[n + 1], starts[n + 2]
-            pairs.append(_compatible(self.cells[a0:a1], self.cells[b0:b1], reach2))
+
+        def cells_of(n):
+            return self.cells[starts[n]:starts[n + 1]]
+
+        def reach2(n, m):   # m - n moves
+            return ((m - n) * self.s.step_relaxed * (1 + _REL)) ** 2
+
         F = np.full(self.slot.size, -np.inf)
         Bk = np.full(self.slot.size, -np.inf)
-        F[starts[0]:starts[1]] = self.value[starts[0]:starts[1]]
+        first, last = act[0], act[-1]
+        F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
         arg = np.full(self.slot.size, -1)
-        for n in range(N - 1):
-            i, j = pairs[n]
-            a0, b0, b1 = starts[n], starts[n + 1], starts[n + 2]
-            prev = np.full(b1 - b0, -np.inf)
-            src = np.full(b1 - b0, -1)
-            if i.size:
-                vals = F[a0 + i]
-                o = np.lexsort((vals, j))          # by j, then value: the last of each j is its max
-                last = np.r_[j[o][1:] != j[o][:-1], True]
-                prev[j[o][last]] = vals[o][last]
-                src[j[o][last]] = a0 + i[o][last]
+        for n, m in pairwise(act):
+            a0, b0, b1 = starts[n], starts[m], starts[m + 1]
+            prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m))
             F[b0:b1] = self.value[b0:b1] + prev
-            arg[b0:b1] = src
-        Bk[starts[N - 1]:starts[N]] = self.value[starts[N - 1]:starts[N]]
-        for n in range(N - 2, -1, -1):
-            i, j = pairs[n]
-            a0, a1, b0 = starts[n], starts[n + 1], starts[n + 1]
-            nxt = np.full(a1 - a0, -np.inf)
-            if i.size:
-                np.maximum.at(nxt, i, Bk[b0 + j])
+            arg[b0:b1] = np.where(src >= 0, a0 + src, -1)
+        Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
+        for k in range(act.size - 2, -1, -1):
+            n, m = act[k], act[k + 1]
+            a0, a1, b0 = starts[n], starts[n + 1], starts[m]
+            nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m))
             Bk[a0:a1] = self.value[a0:a1] + nxt
-        last_slot = slice(starts[N - 1], starts[N])
+        last_slot = slice(starts[last], starts[last + 1])
         total = float(np.max(F[last_slot], initial=-np.inf))
         path = None
         if math.isfinite(total):
-            k = starts[N - 1] + int(np.argmax(F[last_slot]))
+            k = starts[last] + int(np.argmax(F[last_slot]))
             idx = [k]
-            for _ in range(N - 1):
+            for _ in range(act.size - 1):
                 k = arg[k]
                 idx.append(k)
-            idx = idx[::-1]
-            c = self.cells[idx]
-            path = np.column_stack([0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])])
-        through = F + Bk - self.value
+            c = self.cells[idx[::-1]]
+            # the idle slots' points: straight between their neighbours (and the ends)
+            at = np.r_[0, act, N - 1]
+            pts = np.vstack([self.scenario.q_start, np.column_stack(
+                [0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])]), self.scenario.q_end])
+            n = np.arange(N)
+            path = np.column_stack([np.interp(n, at, pts[:, 0]), np.interp(n, at, pts[:, 1])])
+        through = F + Bk - self.value + self.idle_sum
         through = np.where(np.isfinite(self.value), through, np.where(self.value > 0, np.inf, -np.inf))
-        return total, through, path
+        return total + self.idle_sum, through, path
 
     def _to_aesr(self, total_sum: float) -> float:
         """(1 - eps_b) [λ P_bar + total / N], rounded outward (sum units -> AESR)."""
@@ -219,14 +249,27 @@ class ChainRelaxation:
 
     # ---- the loop ----------------------------------------------------------------
     def refine(self, incumbent: float, *, target: float, time_limit: float,
-               max_cells: int = 60_000) -> ChainState:
+               max_cells: int = MAX_CELLS, useful_below: float | None = None) -> ChainState:
         """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
         spent; ``incumbent`` is the AESR of a feasible design (the pruning threshold).
+
+        ``useful_below``: a bound already known (e.g. :func:`nlpsec.upper_bound`'s). The
+        chain only helps once its own bound is below it, so the loop also stops when, at
+        the rate of its last rounds, it would not get there within the time left (checked
+        after ``STALL_AFTER`` seconds: its first rounds are not a rate).
+
         Returns the state after the last round (its ``value`` is the best bound so far)."""
         t0 = time.perf_counter()
+        history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
+        prev_dp = 0.0
+        if self.rounds and self.last_dp > time_limit:
+            # not even this round's DP fits (a later call with little time left)
+            return self._state(t0)
         while True:
+            t_dp = time.perf_counter()
             total, through, path = self._chains()
+            dp_time = self.last_dp = time.perf_counter() - t_dp
             self.rounds += 1
             bound_sum = max(total, self.pruned_max)
             value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
@@ -240,10 +283,31 @@ class ChainRelaxation:
                 self.pruned += int(np.count_nonzero(dead))
                 self._drop(dead)
                 through = through[~dead]
-            log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d",
-                     self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes)
+            log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d, DP %.2f s",
+                     self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes,
+                     dp_time)
             elapsed = time.perf_counter() - t0
-            if self.best_value <= target or elapsed > time_limit or self.cells.shape[0] == 0:
+            # the chain DP of the next round cannot be cut and has more cells: allow it this
+            # one's time times the last growth (1.5x to 4x; 2x on the paper's T = 25 s, up
+            # to 4x on issue 10's T = 67 s), and stop the branch and bounds of the new cells
+            # in time for it (their values looser, still valid)
+            growth = 4.0 if prev_dp <= 0 else min(max(dp_time / prev_dp, 1.5), 4.0)
+            next_dp, prev_dp = growth * dp_time, dp_time
+            if (self.best_value <= target or elapsed + next_dp > time_limit
+                    or self.cells.shape[0] == 0):
+                break
+            self.deadline = t0 + time_limit - next_dp
+            # new cells need values only as exact as the gap left: a cell's looseness adds
+            # at most its rtol to the chain sum's relative value (T = 67 s: gap 4-7 %)
+            if incumbent > 0 and math.isfinite(self.best_value):
+                gap = (self.best_value - incumbent) / self.best_value
+                self.rtol_now = min(max(self.cell_rtol, GAP_SHARE * gap), 1e-2)
+            history.append((elapsed, self.best_value))
+            if (useful_below is not None and elapsed >= min(STALL_AFTER, 0.5 * time_limit)
+                    and _stalled(history, useful_below, time_limit - elapsed)):
+                log.info("chain: stopped at %.6f, above the known bound %.6f, and not getting there "
+                         "in the %.1f s left at its current rate", self.best_value, useful_below,
+                         time_limit - elapsed)
                 break
             # split the cells whose best chain is in the upper part of the slack
             size = np.maximum(self.cells[:, 1] - self.cells[:, 0], self.cells[:, 3] - self.cells[:, 2])
@@ -265,6 +329,9 @@ class ChainRelaxation:
                 split = np.zeros_like(split)
                 split[keep] = True
             self._split(split)
+        return self._state(t0)
+
+    def _state(self, t0: float) -> ChainState:
         return ChainState(value=self.best_value, rounds=self.rounds, cells=int(self.cells.shape[0]),
                           pruned=self.pruned, boxes=self.boxes, path=self.best_path,
                           wall_time=time.perf_counter() - t0)
@@ -277,6 +344,7 @@ class ChainRelaxation:
             np.column_stack([c[:, 0], xm, ym, c[:, 3]]), np.column_stack([xm, c[:, 1], ym, c[:, 3]]),
         ])
         kslot = np.tile(sl, 4)
+        kids = _shrink_to_set(self.s, kslot, kids)
         kval = np.minimum(self._values(kslot, kids), np.tile(parent, 4))   # a child is inside its parent
         self._drop(mask)
         self.cells = np.concatenate([self.cells, kids])
@@ -285,35 +353,76 @@ class ChainRelaxation:
         self._drop(np.isneginf(self.value))   # certified empty
 
 
-def _compatible(A: np.ndarray, B: np.ndarray, reach2: float, chunk: int = 4_000_000):
-    """Index pairs (i, j) of boxes A[i], B[j] (rows x0, x1, y0, y1) whose distance is at
-    most sqrt(reach2) (distance between boxes, rounded to keep every feasible move)."""
-    if A.shape[0] == 0 or B.shape[0] == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    order = np.argsort(B[:, 0], kind="stable")
-    Bs = B[order]
-    reach = math.sqrt(reach2)
-    wmax = float(np.max(Bs[:, 1] - Bs[:, 0]))
-    # candidates by x: B.x0 in [A.x0 - reach - wmax, A.x1 + reach]
-    lo = np.searchsorted(Bs[:, 0], A[:, 0] - reach - wmax, side="left")
-    hi = np.searchsorted(Bs[:, 0], A[:, 1] + reach, side="right")
-    counts = hi - lo
-    ii, jj = [], []
-    a = 0
-    while a < A.shape[0]:
-        # a block of A rows whose candidate pairs fit the chunk
-        c = np.cumsum(counts[a:])
-        b = a + max(1, int(np.searchsorted(c, chunk, side="right")))
-        i = np.repeat(np.arange(a, b), counts[a:b])
-        if i.size:
-            offs = np.arange(i.size) - np.repeat(np.cumsum(counts[a:b]) - counts[a:b], counts[a:b])
-            j = lo[i] + offs
-            dx = np.maximum(np.maximum(Bs[j, 0] - A[i, 1], A[i, 0] - Bs[j, 1]), 0.0)
-            dy = np.maximum(np.maximum(Bs[j, 2] - A[i, 3], A[i, 2] - Bs[j, 3]), 0.0)
-            ok = (dx * dx + dy * dy) * (1 - _REL) <= reach2
-            ii.append(i[ok])
-            jj.append(order[j[ok]])
-        a = b
-    if not ii:
-        return np.zeros(0, int), np.zeros(0, int)
-    return np.concatenate(ii), np.concatenate(jj)
+def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int = 2) -> np.ndarray:
+    """Each cell (rows x0, x1, y0, y1 [m]) shrunk to a box that still contains its part
+    of S_n (slot n = ``slot``): within the rows y0..y1 a disc of centre c and radius r
+    spans |x - c_x| <= sqrt(r² - dy²), dy the rows' distance to c_y, and the same with x
+    and y swapped, for both discs, ``sweeps`` times. Only points outside S_n are cut, so
+    every feasible point stays in its cell, and the compatibility test (distance between
+    boxes) no longer counts the part of a boundary cell that lies outside the set, which
+    is where the tips of the sets, the turn, are. A cell whose part is empty comes back
+    degenerate (zero width), and the branch and bound of its value certifies it empty.
+    """
+    x0, x1, y0, y1 = (cells[:, k].copy() for k in range(4))
+    for _ in range(sweeps):
+        for c, r in s.discs:
+            rr = r[slot] * (1 + 1e-9) + 1e-9      # outward: the cut never takes a set point
+            for lo_a, hi_a, lo_b, hi_b, ca, cb in ((x0, x1, y0, y1, c[0], c[1]), (y0, y1, x0, x1, c[1], c[0])):
+                db = np.maximum(np.maximum(lo_b - cb, cb - hi_b), 0.0)
+                half = np.sqrt(np.maximum(rr * rr - db * db, 0.0)) * (1 + 1e-9) + 1e-9
+                new_lo, new_hi = np.maximum(lo_a, ca - half), np.minimum(hi_a, ca + half)
+                empty = (db > rr) | (new_lo > new_hi)
+                lo_a[:], hi_a[:] = np.where(empty, lo_a, new_lo), np.where(empty, lo_a, new_hi)
+    return np.column_stack([x0, x1, y0, y1])
+
+
+def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
+                    work: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
+    at most sqrt(reach2) from it (-inf if none) and that i (-1 if none).
+
+    The same maximum as over every compatible pair, without listing the pairs: the A
+    boxes are tried in decreasing order of FA, a block at a time, and a B box is done at
+    its first compatible one. Pairs are listed only for the B boxes not done yet, so the
+    cost is about |B| x (the rank of its best A box), far below |A| x |B| where the best
+    cells are central (short flights: 34k cells, 14 s per DP with all pairs).
+    """
+    best = np.full(B.shape[0], -np.inf)
+    src = np.full(B.shape[0], -1)
+    order = np.argsort(-FA, kind="stable")
+    order = order[FA[order] > -np.inf]          # -inf cannot be a maximum
+    todo = np.arange(B.shape[0])
+    k = 0
+    while todo.size and k < order.size:
+        blk = order[k:k + max(16, work // todo.size)]
+        k += blk.size
+        Bt, Ab = B[todo], A[blk]
+        dx = np.maximum(np.maximum(Ab[None, :, 0] - Bt[:, None, 1], Bt[:, None, 0] - Ab[None, :, 1]), 0.0)
+        dy = np.maximum(np.maximum(Ab[None, :, 2] - Bt[:, None, 3], Bt[:, None, 2] - Ab[None, :, 3]), 0.0)
+        ok = (dx * dx + dy * dy) * (1 - _REL) <= reach2
+        hit = ok.any(axis=1)
+        first = blk[np.argmax(ok, axis=1)]       # the first compatible box in FA order
+        best[todo[hit]], src[todo[hit]] = FA[first[hit]], first[hit]
+        todo = todo[~hit]
+    return best, src
+
+
+#: Seconds the chain runs before :func:`_stalled` may stop it. On issue 10's turning
+#: geometry (T = 67 s) its bound drops below the first bound after 5 s and stalls after
+#: 14 s; on the paper's T = 42 s it stays above the first bound for the whole minute.
+STALL_AFTER = 10.0
+
+
+def _stalled(history: list[tuple[float, float]], goal: float, time_left: float) -> bool:
+    """True when the bound, still above ``goal``, would not reach it in ``time_left`` [s]
+    at the rate of the last half of the rounds (at least 3 rounds in)."""
+    if len(history) < 3:
+        return False
+    t1, v1 = history[-1]
+    if not math.isfinite(v1) or v1 <= goal:
+        return False
+    t0, v0 = history[len(history) // 2 - 1]
+    if not math.isfinite(v0) or t1 <= t0:
+        return False
+    rate = (v0 - v1) / (t1 - t0)      # bound decrease per second
+    return rate <= 0 or (v1 - goal) / rate > time_left

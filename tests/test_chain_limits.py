@@ -1,0 +1,150 @@
+"""The chain relaxation's pieces, and the time limits of the certified bound and of backend
+"global": a limit cuts the work, never the validity (a cut bound is looser and still above
+every feasible design), and the status says that the limit was hit. Wall times themselves
+are measured in benchmarks/bench_global.py.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from nlpsec import Scenario, aesr, solve, upper_bound
+from nlpsec.chain import _stalled
+
+from conftest import REFERENCE, assert_valid_solution, random_designs
+
+
+def test_a_cut_bound_is_valid_and_says_so(paper42):
+    b = upper_bound(paper42, time_limit=0.05)
+    assert b.status == "max_iter" and "time limit" in b.message
+    assert b.params["time_limit"] == 0.05
+    assert math.isfinite(b.value)
+    best = max(aesr(paper42, q, p) for q, p in random_designs(paper42, np.random.default_rng(3), 20))
+    assert b.value >= max(best, REFERENCE["nlp"]["jtpo"]["T42_L400"])
+
+
+@pytest.mark.parametrize("value", [0, -1.0, math.nan, True, "10"])
+def test_bad_time_limit_names_the_field(paper42, value):
+    with pytest.raises(ValueError, match="time_limit"):
+        upper_bound(paper42, time_limit=value)
+
+
+def test_stall_rule():
+    # too few rounds, or already below the goal, or an infinite bound: never stalled
+    assert not _stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, time_left=100.0)
+    assert not _stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, time_left=100.0)
+    assert not _stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, time_left=100.0)
+    # no progress over the last half: stalled
+    assert _stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, time_left=100.0)
+    # 0.1 per second from 1.5 to 1.0 needs 5 s: stalled with 4 s left, not with 6 s
+    hist = [(1.0, 1.7), (2.0, 1.6), (3.0, 1.5)]
+    assert _stalled(hist, goal=1.0, time_left=4.0)
+    assert not _stalled(hist, goal=1.0, time_left=6.0)
+
+
+def test_global_within_a_short_limit_returns_a_covered_design(paper42):
+    sol = solve(paper42, backend="global", time_limit=3.0)
+    assert_valid_solution(sol)
+    assert sol.status == "max_iter"         # 0.1 % at T = 42 s is not certified in 3 s
+    assert sol.upper_bound >= sol.aesr > 0.0
+    assert sol.certified_gap == pytest.approx((sol.upper_bound - sol.aesr) / sol.upper_bound)
+    assert sol.info["bound_status"] == "max_iter"
+
+
+def test_global_passes_its_own_bound_limit_unless_given(monkeypatch, paper60):
+    import nlpsec
+
+    seen = {}
+    real = nlpsec.upper_bound
+
+    def spy(scenario, **kw):
+        seen.update(kw)
+        return real(scenario, **kw)
+
+    monkeypatch.setattr(nlpsec, "upper_bound", spy)
+    s = Scenario.paper(T=25.0)        # a short route: the bound and the search are quick
+    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False)
+    assert seen["time_limit"] == pytest.approx(4.0)
+    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False,
+          bound_options={"time_limit": 1.0})
+    assert seen["time_limit"] == 1.0
+
+
+# ---- the chain's cells shrunk to the reachable sets (soundness) ---------------------
+
+@pytest.mark.parametrize("seed", range(3))
+def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
+    from nlpsec.bound import _Slots
+    from nlpsec.chain import _shrink_to_set
+
+    s = _Slots.of(Scenario.paper(T=25.0), 1e-6)
+    rng = np.random.default_rng(seed)
+    k = 4000
+    slot = rng.integers(0, s.N, k)
+    x_lo, x_hi, y_lo, y_hi = (a[slot] for a in s.bounding_box())
+    # random boxes around the sets' bounding boxes, many on their boundary
+    x0 = x_lo + (x_hi - x_lo) * rng.uniform(-0.2, 1.0, k)
+    y0 = y_lo + (y_hi - y_lo) * rng.uniform(-0.2, 1.0, k)
+    w = rng.exponential(5.0, k)
+    cells = np.column_stack([x0, x0 + w, y0, y0 + w * rng.uniform(0.2, 5.0, k)])
+    out = _shrink_to_set(s, slot, cells)
+    assert np.all(out[:, 0] >= cells[:, 0]) and np.all(out[:, 1] <= cells[:, 1])
+    assert np.all(out[:, 2] >= cells[:, 2]) and np.all(out[:, 3] <= cells[:, 3])
+    # points of the cell that lie in S_n (both discs) must lie in the shrunk cell
+    u, v = rng.random((2, k, 200))
+    px = cells[:, [0]] + (cells[:, [1]] - cells[:, [0]]) * u
+    py = cells[:, [2]] + (cells[:, [3]] - cells[:, [2]]) * v
+    inside = np.ones(px.shape, dtype=bool)
+    for c, r in s.discs:
+        inside &= (px - c[0]) ** 2 + (py - c[1]) ** 2 <= r[slot][:, None] ** 2
+    kept = ((px >= out[:, [0]]) & (px <= out[:, [1]]) & (py >= out[:, [2]]) & (py <= out[:, [3]]))
+    assert inside.any() and np.all(kept[inside])
+    # and the shrinking does something: some boundary cells lose area
+    def area(c):
+        return (c[:, 1] - c[:, 0]) * (c[:, 3] - c[:, 2])
+
+    assert np.mean(area(out) < 0.99 * area(cells)) > 0.1
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
+    from nlpsec.chain import _max_compatible
+
+    rng = np.random.default_rng(seed)
+
+    def boxes(k):
+        x, y = rng.uniform(0, 60, k), rng.uniform(0, 60, k)
+        w, h = rng.exponential(2.0, k), rng.exponential(2.0, k)
+        return np.column_stack([x, x + w, y, y + h])
+
+    A, B = boxes(700), boxes(500)
+    B[:40, :2] += 200.0          # out of reach of every A box
+    FA = rng.normal(size=700)
+    FA[rng.random(700) < 0.1] = -np.inf
+    reach2 = 10.0**2
+    best, src = _max_compatible(A, FA, B, reach2, work=5000)   # small blocks: many rounds
+    dx = np.maximum(np.maximum(A[None, :, 0] - B[:, None, 1], B[:, None, 0] - A[None, :, 1]), 0.0)
+    dy = np.maximum(np.maximum(A[None, :, 2] - B[:, None, 3], B[:, None, 2] - A[None, :, 3]), 0.0)
+    ok = dx * dx + dy * dy <= reach2
+    want = np.where(ok, FA[None, :], -np.inf).max(axis=1)
+    assert np.array_equal(best, want)
+    has = src >= 0
+    assert np.array_equal(has, want > -np.inf) and np.all(FA[src[has]] == best[has])
+    assert np.all(ok[np.flatnonzero(has), src[has]])
+    assert 0 < has.sum() < B.shape[0]     # both outcomes occur
+
+
+def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(monkeypatch):
+    import nlpsec
+
+    s = Scenario.paper(T=25.0)
+    b = upper_bound(s, pivot_evals=0)
+    monkeypatch.setattr(nlpsec, "upper_bound", lambda *a, **k: pytest.fail("the bound was recomputed"))
+    sol = solve(s, backend="global", bound=b, time_limit=5.0, starts=2, sca=False, chain=False)
+    assert_valid_solution(sol)
+    assert sol.info["first_bound"] == b.value and sol.upper_bound <= b.value
+    with pytest.raises(ValueError, match="bound must be a nlpsec.Bound computed for this scenario"):
+        solve(Scenario.paper(T=30.0), backend="global", bound=b)
+    with pytest.raises(ValueError, match="bound must be"):
+        solve(s, backend="global", bound=b.value)
