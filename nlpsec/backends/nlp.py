@@ -76,6 +76,13 @@ _DEFAULTS = {"ipopt": None, "polish": 6, "verbose": False, "coarse": 60}
 # resampled coarse solution): the default 0.1 first pushes the point away from it.
 _WARM_MU_INIT = 1e-5
 
+# A re-solve of the local search (:func:`_polish`) starts from a converged point and its
+# multipliers: Ipopt takes both (``warm_start_init_point``) and pushes them off their
+# bounds by almost nothing, with the same small initial barrier as above.
+_DUAL_WARM_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
+                      "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                      "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
+
 _SOLVERS: dict = {}
 
 
@@ -155,10 +162,11 @@ def _unpack(sc: ScaledScenario, x) -> tuple[np.ndarray, np.ndarray]:
     return q, P
 
 
-def _build_solver(N: int, settings: IpoptSettings, warm: bool = False):
+def _build_solver(N: int, settings: IpoptSettings, warm: bool | str = False):
     """Problem (7) for N slots as a CasADi ``nlpsol`` (Ipopt, exact Hessian).
 
-    ``warm`` starts Ipopt's barrier at ``_WARM_MU_INIT`` instead of 0.1.
+    ``warm`` starts Ipopt's barrier at ``_WARM_MU_INIT`` instead of 0.1; ``warm="duals"``
+    also takes the initial multipliers (``lam_x0``, ``lam_g0``, :data:`_DUAL_WARM_OPTIONS`).
     """
     import casadi as ca
 
@@ -181,10 +189,12 @@ def _build_solver(N: int, settings: IpoptSettings, warm: bool = False):
     opts.update({f"ipopt.{k}": v for k, v in settings.options})
     if warm:
         opts["ipopt.mu_init"] = _WARM_MU_INIT
+    if warm == "duals":
+        opts.update({f"ipopt.{k}": v for k, v in _DUAL_WARM_OPTIONS.items()})
     return ca.nlpsol("p1", "ipopt", nlp, opts)
 
 
-def _solver(N: int, settings: IpoptSettings, warm: bool = False) -> tuple[object, float]:
+def _solver(N: int, settings: IpoptSettings, warm: bool | str = False) -> tuple[object, float]:
     """(the cached solver, seconds spent building it now: 0 when it was cached)."""
     key = (N, settings, warm)
     if key in _SOLVERS:
@@ -214,13 +224,48 @@ def _combined(first: StartResult, then: StartResult) -> StartResult:
                    wall_time=then.wall_time + first.wall_time, setup_time=then.setup_time + first.setup_time)
 
 
-def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, settings: IpoptSettings, coarse: int) -> StartResult:
-    """Solve on ``coarse`` slots (dt = T / coarse) from (q0, P0) resampled, resample the
-    solution onto N slots and finish there with a warm-started barrier.
+def _levels(N: int, coarse: int) -> list[int]:
+    """The slot counts a coarse solution is refined through on its way to N: ``coarse``
+    times 10, 100, ... while below N / 2, then N (N = 6000, coarse 60: 600, 6000)."""
+    out, n = [], 10 * coarse
+    while 2 * n < N:
+        out.append(n)
+        n *= 10
+    return [*out, N]
 
-    For large N Ipopt needs fewer iterations this way (measured in bench_nlp.py). Falls
-    back to a cold solve from (q0, P0) when the coarse scenario is infeasible or either
-    solve fails; iterations and time count both levels.
+
+def _resampled_power(scenario: Scenario, P, n: int) -> np.ndarray:
+    """``P`` resampled onto ``n`` slots and scaled down (if needed) to meet (3a)."""
+    P1 = _resample(P, n)
+    return P1 * min(1.0, scenario.p_avg / max(float(np.mean(P1)), 1e-300))
+
+
+def _lift(scenario: Scenario, point: StartResult, settings: IpoptSettings, coarse: int) -> StartResult:
+    """``point``, a solution on fewer slots, refined onto ``scenario.N`` through
+    :func:`_levels`: resampled onto each level and solved there with the warm barrier.
+    A failed intermediate level is skipped (the next starts from the last good point);
+    the result is that of the solve on N slots, iterations and times of all levels added.
+    """
+    done = None
+    for n in _levels(scenario.N, coarse):
+        level = scenario if n == scenario.N else scenario.replace(dt=scenario.T / n)
+        r = _ipopt(level, _resample(point.trajectory, n), _resampled_power(scenario, point.power, n),
+                   settings, warm=True)
+        done = r if done is None else _combined(done, r)
+        if n < scenario.N and r.trajectory is not None and r.status in SOLUTION_PRESENT:
+            point = r
+    return done
+
+
+def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, settings: IpoptSettings, coarse: int) -> StartResult:
+    """Solve on ``coarse`` slots (dt = T / coarse) from (q0, P0) resampled, then refine the
+    solution onto N slots (:func:`_lift`: through 10 x coarse, 100 x coarse, ... slots
+    when N is that much larger, each level with a warm-started barrier).
+
+    For large N Ipopt needs fewer iterations this way (measured in bench_nlp.py: at
+    N = 6000, 75 iterations of the N-slot problem straight from 60 slots, 34 from 600,
+    and a higher AESR). Falls back to a cold solve from (q0, P0) when the coarse
+    scenario is infeasible or either solve fails; iterations and time count all levels.
     """
     try:
         small = scenario.replace(dt=scenario.T / coarse)
@@ -229,11 +274,9 @@ def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, settings: IpoptSettings, c
     c = _ipopt(small, _resample(q0, coarse), _resample(P0, coarse), settings)
     if c.trajectory is None or c.status not in SOLUTION_PRESENT:
         return _combined(c, _ipopt(scenario, q0, P0, settings))
-    q1, P1 = _resample(c.trajectory, scenario.N), _resample(c.power, scenario.N)
-    P1 *= min(1.0, scenario.p_avg / max(float(np.mean(P1)), 1e-300))
-    f = _ipopt(scenario, q1, P1, settings, warm=True)
+    f = _lift(scenario, c, settings, coarse)
     if f.aesr is None or f.status not in SOLUTION_PRESENT:
-        f = _ipopt(scenario, q0, P0, settings)
+        f = _combined(f, _ipopt(scenario, q0, P0, settings))
     return _combined(c, f)
 
 
@@ -246,6 +289,16 @@ def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_t
     parameters), which leaves the power-only problem of the POFT scheme.
     ``s_ub`` caps s = sqrt(P / P_max) per slot. ``warm``: (q0, P0) is near a solution.
     """
+    return _ipopt_duals(scenario, q0, P0, settings, s_ub, fix_trajectory, warm)[0]
+
+
+def _ipopt_duals(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_trajectory: bool = False,
+                 warm: bool = False, duals=None) -> tuple[StartResult, tuple | None]:
+    """:func:`_ipopt`, and the multipliers (lam_x, lam_g) of the returned point (None
+    when the solve raised). ``duals``: initial multipliers, e.g. those of the converged
+    point (q0, P0) came from; Ipopt then starts from them with the warm barrier
+    (:data:`_DUAL_WARM_OPTIONS`).
+    """
     sc = ScaledScenario(scenario)
     N = scenario.N
     lbx, ubx, lbg, ubg = _bounds(sc, s_ub)
@@ -256,15 +309,19 @@ def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_t
     x0 = np.clip(_pack(sc, q0, P0), lbx, ubx)
     t0 = time.perf_counter()
     verdict = dict(index=-1, seed=0, kind="", aesr=None)
+    args = dict(x0=x0, p=NLPParams.of(sc).vector(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    if duals is not None:
+        args.update(lam_x0=duals[0], lam_g0=duals[1])
     try:
-        solver, setup = _solver(N, settings, warm)
-        out = solver(x0=x0, p=NLPParams.of(sc).vector(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        solver, setup = _solver(N, settings, "duals" if duals is not None else warm)
+        out = solver(**args)
         stats = solver.stats()
         text = str(stats.get("return_status", "unknown"))
         q, P = _unpack(sc, np.asarray(out["x"]))
+        lam = (np.asarray(out["lam_x"], dtype=float).ravel(), np.asarray(out["lam_g"], dtype=float).ravel())
     except Exception as exc:  # CasADi raises on NaN inputs and internal failures
         return StartResult(status="solver_error", message=str(exc).strip()[:300],
-                           wall_time=time.perf_counter() - t0, **verdict)
+                           wall_time=time.perf_counter() - t0, **verdict), None
     if fix_trajectory:
         q = np.array(q0, dtype=float)
     if check_feasible(scenario, q, P).ok:
@@ -272,7 +329,7 @@ def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_t
     return StartResult(status=_IPOPT_STATUS.get(text, "solver_error"), message=text,
                        iterations=int(stats.get("iter_count", 0)), wall_time=time.perf_counter() - t0,
                        setup_time=setup, feasible=verdict["aesr"] is not None, trajectory=q, power=P,
-                       **verdict)
+                       **verdict), lam
 
 
 # ----------------------------------------------------------------------------------
@@ -304,52 +361,119 @@ class _PolishTask:
     start: StartResult
     fixed: bool
     settings: IpoptSettings
+    coarse: int = 0
 
 
 def _polish_task(task: _PolishTask) -> StartResult:
     """Local search over the set of transmitting slots (:func:`_polish`)."""
-    return _polish(task.scenario, task.start, task.fixed, task.settings)
+    return _polish(task.scenario, task.start, task.fixed, task.settings, task.coarse)
 
 
-def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptSettings) -> StartResult:
-    """Escape a local optimum by switching off the first and/or last transmitting slot.
+def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
+                      settings: IpoptSettings) -> tuple[StartResult, int, int]:
+    """The moves of :func:`_polish` on ``scenario``'s own grid: (best point, moves kept,
+    Ipopt solves).
 
-    Ipopt keeps the active set it converged to (P = 0 is a KKT point because of the
-    dispersion slope). Move: bound P = 0 on the first and last active slot, re-solve,
-    lift the bound and re-solve from there; keep the result if it is feasible and
-    better; try both ends together, then each end alone; repeat while it improves.
-    The result keeps the start's index, with kind ``"polish:<kind>"`` and the counts in
-    ``info``.
+    Every re-solve is warm: the first from ``best`` with the warm barrier, the later ones
+    from the point and multipliers of the last accepted move (:data:`_DUAL_WARM_OPTIONS`).
+    Cold, Ipopt's barrier first pushes the point far from the converged one (at N = 600
+    a move cost 75 iterations cold, 31 warm, and the cold solve landed lower).
+
+    A move has two solves: with P = 0 forced on the chosen ends, then with the bound
+    lifted. The second is skipped when it cannot change the point: the bound
+    multipliers of the forced slots (CasADi's ``lam_x``, positive when the upper bound
+    s <= 0 holds the slot down) are all <= 0, i.e. the objective does not rise in those
+    slots at P = 0 (the dispersion slope; the usual case), so the forced point is a KKT
+    point of the problem without the bound too.
     """
-    start, t0 = best, time.perf_counter()
+    N = scenario.N
     moves = solves = 0
+    duals = None
     while True:
         active = np.flatnonzero(best.power > 1e-6 * scenario.p_max)
         if active.size < 2:
             break
         improved = False
         for ends in ((active[0], active[-1]), (active[0],), (active[-1],)):
-            s_ub = np.ones(scenario.N)
+            forced = 2 * N + np.asarray(ends)
+            s_ub = np.ones(N)
             s_ub[list(ends)] = 0.0
-            off = _ipopt(scenario, best.trajectory, best.power, settings, s_ub, fixed)
+            off, lam = _ipopt_duals(scenario, best.trajectory, best.power, settings, s_ub, fixed,
+                                    warm=True, duals=duals)
             solves += 1
             if off.trajectory is None:
                 continue
-            back = _ipopt(scenario, off.trajectory, off.power, settings, None, fixed)
-            solves += 1
-            cands = [r for r in (off, back) if r.converged]
+            cands = [off]
+            if lam is None or np.any(lam[0][forced] > 0.0):
+                back_duals = None
+                if lam is not None:
+                    back_duals = (lam[0].copy(), lam[1])
+                    back_duals[0][forced] = 0.0
+                back, back_lam = _ipopt_duals(scenario, off.trajectory, off.power, settings, None, fixed,
+                                              warm=True, duals=back_duals)
+                solves += 1
+                cands.append(back)
+            cands = [r for r in cands if r.converged]
             if not cands:
                 continue
             cand = max(cands, key=lambda r: r.aesr)
             if cand.aesr > best.aesr * (1.0 + 1e-9):
-                log.debug("local search from start %d: slots %s off, AESR %.6f -> %.6f",
-                          start.index, [int(e) for e in ends], best.aesr, cand.aesr)
+                log.debug("local search: slots %s off, AESR %.6f -> %.6f",
+                          [int(e) for e in ends], best.aesr, cand.aesr)
                 best = cand
+                duals = lam if cand is off else back_lam
                 moves += 1
                 improved = True
                 break
         if not improved:
             break
+    return best, moves, solves
+
+
+def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptSettings,
+            coarse: int = 0) -> StartResult:
+    """Escape a local optimum by switching off the first and/or last transmitting slot.
+
+    Ipopt keeps the active set it converged to (P = 0 is a KKT point because of the
+    dispersion slope). Move: bound P = 0 on the first and last active slot, re-solve,
+    lift the bound and re-solve from there; keep the result if it is feasible and
+    better; try both ends together, then each end alone; repeat while it improves
+    (:func:`_active_set_moves`, every re-solve warm-started).
+
+    With ``coarse`` and N > 2 coarse (the grids on which :func:`run_start` solves coarse
+    to fine, trajectory free), the moves are made on ``coarse`` slots: ``best``
+    resampled there and solved warm, the moves, then one refinement onto N
+    (:func:`_lift`), only if a move was kept (else the active set, which is all a move
+    changes, is the coarse image of ``best``'s and the refinement would return to it).
+    A move on the coarse grid switches off T / coarse s of flight, which is what
+    changes the value: measured at N = 600, the six cold full-N re-solves took 1.3 s
+    and kept no move. The result is the better of ``best`` and the refined point.
+
+    The result keeps the start's index, with kind ``"polish:<kind>"`` and the counts in
+    ``info``.
+    """
+    start, t0 = best, time.perf_counter()
+    if coarse and not fixed and scenario.N > 2 * coarse:
+        try:
+            small = scenario.replace(dt=scenario.T / coarse)
+        except ValueError:  # too few coarse moves to join q_start and q_end
+            small = None
+    else:
+        small = None
+    if small is None:
+        best, moves, solves = _active_set_moves(scenario, best, fixed, settings)
+    else:
+        c = _ipopt(small, _resample(best.trajectory, coarse), _resampled_power(scenario, best.power, coarse),
+                   settings, warm=True)
+        moves, solves = 0, 1
+        if c.converged:
+            c, moves, more = _active_set_moves(small, c, fixed, settings)
+            solves += more
+        if moves:
+            f = _lift(scenario, c, settings, coarse)
+            solves += len(_levels(scenario.N, coarse))
+            if f.converged and f.aesr > best.aesr:
+                best = f
     return replace(best, index=start.index, seed=start.seed, kind=f"polish:{start.kind}",
                    wall_time=time.perf_counter() - t0, setup_time=0.0,
                    info={"polish_moves": moves, "polish_solves": solves})
@@ -367,7 +491,8 @@ def refine(scenario: Scenario, results, fixed: bool, options: dict, workers) -> 
     if not reps:
         return [], {}
     settings = IpoptSettings.of(options["ipopt"], options["verbose"])
-    polished = multistart.run_all(_polish_task, [_PolishTask(scenario, r, fixed, settings) for r in reps], workers)
+    tasks = [_PolishTask(scenario, r, fixed, settings, options["coarse"]) for r in reps]
+    polished = multistart.run_all(_polish_task, tasks, workers)
     info = {"polish_moves": sum(r.info["polish_moves"] for r in polished),
             "polish_solves": sum(r.info["polish_solves"] for r in polished)}
     return polished, info
