@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 
 import numpy as np
-from scipy.stats import norm
 
 from .scenario import Scenario
 
@@ -53,7 +53,17 @@ def dispersion_coefficients(scenario: Scenario) -> tuple[float, float]:
     if math.isinf(scenario.L):
         return 0.0, 0.0
     scale = 1.0 / (math.sqrt(scenario.L) * LN2)
-    return float(norm.isf(scenario.eps_bob)) * scale, float(norm.isf(scenario.eps_eve)) * scale
+    return q_inverse(scenario.eps_bob) * scale, q_inverse(scenario.eps_eve) * scale
+
+
+def q_inverse(eps: float) -> float:
+    """Q^-1(eps): the x with P(Z > x) = eps for a standard normal Z.
+
+    From the standard library (Wichura's AS 241, relative error ~1e-16; it agrees with
+    ``scipy.stats.norm.isf`` to 1 ulp): importing ``scipy.stats`` took 1.5 to 2 s, most
+    of ``import nlpsec`` and of every worker process's start-up (issue 13).
+    """
+    return -NormalDist().inv_cdf(eps)
 
 
 def _as_arrays(scenario: Scenario, trajectory, power) -> tuple[np.ndarray, np.ndarray]:
