@@ -61,13 +61,16 @@ def solve(
     seed : int
         Seed of the random starts.
     workers : int, optional
-        Worker processes for the starts. None (default): in this process when
-        ``starts * N < nlpsec.parallel.IN_PROCESS_BELOW`` (2048; e.g. up to 34 starts at
-        N = 60) or there is one start, else one process per CPU
-        (:func:`nlpsec.parallel.auto_workers`). 1: always in this process. k >= 2:
-        always a pool of k processes. The result does not depend on ``workers``; pools
-        work from scripts without a main guard, stdin, ``python -c``, the REPL and
-        Jupyter (:mod:`nlpsec.parallel`).
+        Worker processes for the starts (and the NLP's local search). None (default):
+        in this process when there is one start or the job is too small to pay for a
+        pool: ``starts * N < nlpsec.parallel.IN_PROCESS_BELOW`` (4096, e.g. up to 68
+        starts at N = 60, 6 at N = 600; a new pool costs about 0.8 s to start) or, once
+        this process's pool is running from an earlier call, ``starts * N <
+        IN_PROCESS_BELOW_STARTED`` (512); else one worker process per CPU, started on
+        first use and kept for later calls (:func:`nlpsec.parallel.auto_workers`).
+        1: always in this process. k >= 2: always a pool of k processes. The result
+        does not depend on ``workers``; pools work from scripts without a main guard,
+        stdin, ``python -c``, the REPL and Jupyter (:mod:`nlpsec.parallel`).
     init : Solution or (trajectory [m], power [W]), optional
         A feasible initial point, run as a start of its own; for ``poft`` only its power
         is used. The returned AESR is never below the init's (nor below any feasible

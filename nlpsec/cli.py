@@ -231,7 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="multi-start count (default: the backend's, nlp 32, sca 1)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts")
     p.add_argument("--workers", type=positive_int, default=None,
-                   help="worker processes (default: this process for small jobs, starts x N < 2048; "
+                   help="worker processes (default: this process for small jobs, starts x N < 4096; "
                         "else one per CPU)")
     _common(p, "write the solution as JSON to FILE ('-': stdout, the summary then goes to stderr)")
     add_scenario_arguments(p)

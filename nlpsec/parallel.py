@@ -49,7 +49,9 @@ Failures, three kinds, kept apart:
 When the pool is used: ``workers=1``, a single task, or a call from inside a worker run
 in this process; otherwise ``workers`` processes (default :func:`default_workers`).
 Whether a *solve* is big enough to be worth a pool is decided by :func:`auto_workers`
-(used by :func:`nlpsec.solve` when ``workers`` is None).
+(used by :func:`nlpsec.solve` when ``workers`` is None): below
+:data:`IN_PROCESS_BELOW` starts x slots (or :data:`IN_PROCESS_BELOW_STARTED` once the
+pool runs) the start-up or the traffic would cost more than the second core saves.
 """
 
 from __future__ import annotations
@@ -70,18 +72,28 @@ import traceback
 import warnings
 from typing import Any, Callable, Iterable, Iterator
 
-__all__ = ["TaskError", "PoolError", "default_workers", "auto_workers", "run_tasks", "iter_tasks",
-           "shutdown", "IN_PROCESS_BELOW"]
+__all__ = ["TaskError", "PoolError", "default_workers", "auto_workers", "pool_running", "run_tasks",
+           "iter_tasks", "shutdown", "IN_PROCESS_BELOW", "IN_PROCESS_BELOW_STARTED"]
 
 log = logging.getLogger(__name__)
 
-#: :func:`auto_workers` runs a job in this process when starts x slots is below this.
-#: Measured on the paper scenario (N = 60, 2 shared cores, load 4 to 5, so rough): in a
-#: fresh process 32 starts took 2.2 s in-process against 7.5 s with a new 2-worker pool
-#: (each worker imports CasADi, about 1 s alone, and builds its own solvers); with the
-#: pool already started, 2.8 to 3.2 s against 4.1 s. A pool pays off for bigger jobs or
-#: repeated calls; below about 34 starts at N = 60 it does not.
-IN_PROCESS_BELOW = 2048
+#: :func:`auto_workers` runs a job in this process when starts x slots is below this and
+#: no pool is running yet. Measured by ``benchmarks/bench_nlp.py --pool`` (paper scenario,
+#: 2 shared cores, load 3.3 to 3.5, so rough): one start costs 0.44 to 0.53 ms per slot
+#: in this process (0.032 s at N = 60, 0.26 s at N = 600); a new 2-worker pool costs
+#: 0.83 s more than one already started (each worker imports nlpsec and CasADi and
+#: builds its own solvers; 4.1 s before ``import nlpsec`` stopped importing scipy.stats).
+#: On 2 workers a job of W seconds then takes about 0.83 + W / 2 s, which beats W only
+#: for W > 1.7 s, i.e. 3100 to 3800 slot-starts; with the cores shared it pays later still
+#: (64 starts at N = 60 in a fresh process, load 4 to 5: 5.5 s in this process, 5.7 to
+#: 8.9 s on a new pool). Hence 4096: up to 68 starts at N = 60, 6 at N = 600.
+IN_PROCESS_BELOW = 4096
+
+#: The same threshold when this process's pool is already running (no start-up to pay):
+#: 2 starts at N = 60 took 0.071 s on the started pool against 0.064 s here, so the pool
+#: costs about 0.04 s per call and pays for jobs above about 0.1 s (200 slot-starts at
+#: 0.5 ms); 512 leaves room for the shared cores (8 starts at N = 60 still run here).
+IN_PROCESS_BELOW_STARTED = 512
 
 # a worker that does not report ready in this time counts as a pool failure [s]
 _STARTUP_TIMEOUT = 120.0
@@ -118,12 +130,24 @@ def default_workers() -> int:
 def auto_workers(starts: int, slots: int) -> int:
     """Workers for a job of ``starts`` independent solves of ``slots`` slots each.
 
-    1 (this process, no pool) when ``starts * slots < IN_PROCESS_BELOW`` or there is one
-    start; otherwise :func:`default_workers`.
+    1 (this process, no pool) when there is one start, or when ``starts * slots`` is
+    below :data:`IN_PROCESS_BELOW` (no pool running yet: the job would not pay for its
+    start-up) or :data:`IN_PROCESS_BELOW_STARTED` (this process's pool is running, from
+    an earlier call: it is reused); otherwise :func:`default_workers`.
     """
-    if starts <= 1 or starts * slots < IN_PROCESS_BELOW:
+    below = IN_PROCESS_BELOW_STARTED if pool_running() else IN_PROCESS_BELOW
+    if starts <= 1 or starts * slots < below:
         return 1
     return default_workers()
+
+
+def pool_running() -> bool:
+    """Whether this process's shared pool has at least two live workers (started by an
+    earlier call and kept: a job sent to it pays no start-up)."""
+    pool = _POOL
+    if pool is None or pool.pid != os.getpid():
+        return False
+    return sum(w.proc.poll() is None for w in list(pool.workers)) >= 2
 
 
 def _guarded(fn: Callable, arg: Any) -> Any:

@@ -131,7 +131,7 @@ def test_fn_from_main_runs_here_with_a_warning():
 def test_small_jobs_need_no_pool():
     assert parallel.auto_workers(8, 60) == 1           # 480 slot-starts
     assert parallel.auto_workers(1, 6000) == 1         # one start
-    assert parallel.auto_workers(64, 60) == parallel.default_workers()
+    assert parallel.auto_workers(128, 60) == parallel.default_workers()
 
 
 def test_bad_workers():
