@@ -1,0 +1,94 @@
+"""The NLP's active-set local search (warm re-solves, the skipped re-solve, the coarse
+grid for large N), the coarse-to-fine levels, and where ``solve`` runs its starts."""
+
+import numpy as np
+import pytest
+
+from nlpsec import Scenario, parallel, solve
+from nlpsec.backends import nlp
+
+from conftest import REFERENCE, assert_valid_solution
+
+# Converged Ipopt points (tol 1e-9) reproduce their AESR to ~1e-8 whether the re-solve
+# is warm or cold; distinct local optima differ by >= 1e-4 here.
+ATOL = 2e-6
+
+
+def test_warm_local_search_reaches_the_cold_searchs_value(paper42):
+    """One start (the SCA's local optimum, 0.817981) and the warm local search reach
+    0.822444, the value the cold search reached (the 32-start reference), with one move
+    kept and no re-solve with the bound lifted (the forced slots stay at P = 0)."""
+    sol = solve(paper42, starts=1, workers=1)
+    assert_valid_solution(sol)
+    assert sol.info["best_before_refine"] == pytest.approx(0.817981, abs=1e-6)
+    assert sol.aesr == pytest.approx(REFERENCE["nlp"]["jtpo"]["T42_L400"], abs=ATOL)
+    assert sol.info["polish_moves"] == 1
+    # the kept move, then three moves tried from its point: one solve each
+    assert sol.info["polish_solves"] == 4
+
+
+def test_skipped_resolve_is_a_kkt_point_without_the_bound(paper42):
+    """The move's second solve (bound lifted) is skipped when the forced slots' bound
+    multipliers are <= 0; then a cold solve of the unbounded problem from the kept point
+    stays there."""
+    settings = nlp.IpoptSettings.of()
+    start = solve(paper42, starts=1, workers=1, polish=0)
+    point = nlp._ipopt(paper42, start.trajectory, start.power, settings)
+    best, moves, _ = nlp._active_set_moves(paper42, point, False, settings)
+    assert moves >= 1 and best.aesr > point.aesr + 1e-3
+    again = nlp._ipopt(paper42, best.trajectory, best.power, settings)
+    assert again.converged
+    assert again.aesr == pytest.approx(best.aesr, abs=ATOL)
+    np.testing.assert_array_equal(again.power > 1e-6 * paper42.p_max, best.power > 1e-6 * paper42.p_max)
+
+
+def test_large_n_moves_on_the_coarse_grid_and_refine_once():
+    """N = 84 > 2 x coarse (20): the moves run on 20 slots, one refinement onto N, and
+    the result beats the start (0.835556 -> 0.838918 measured)."""
+    s = Scenario.paper(T=42.0, dt=0.5)
+    sol = solve(s, starts=1, workers=1, coarse=20)
+    assert_valid_solution(sol)
+    assert sol.info["polish_moves"] >= 1
+    assert sol.aesr > sol.info["best_before_refine"] + 1e-3
+
+
+def test_refinement_levels():
+    assert nlp._levels(120, 60) == [120]
+    assert nlp._levels(600, 60) == [600]
+    assert nlp._levels(1000, 60) == [1000]
+    assert nlp._levels(1201, 60) == [600, 1201]
+    assert nlp._levels(6000, 60) == [600, 6000]
+    assert nlp._levels(6000, 20) == [200, 2000, 6000]
+
+
+def test_coarse_to_fine_through_levels_is_feasible():
+    """N = 420 from 20 slots through 200: a feasible, converged start on N slots."""
+    s = Scenario.paper(T=42.0, dt=0.1)
+    sol = solve(s, starts=1, workers=1, coarse=20, polish=0)
+    assert_valid_solution(sol)
+    assert sol.success, sol.message
+    assert sol.aesr > 0.85  # 0.853... measured; the 42-slot optimum is 0.822
+
+
+def test_auto_workers_in_process_below_the_measured_thresholds(monkeypatch):
+    n = parallel.IN_PROCESS_BELOW // 60  # the most starts at N = 60 that run here
+    monkeypatch.setattr(parallel, "pool_running", lambda: False)
+    assert parallel.auto_workers(64, 60) == 1  # the fresh-process case of issue 13
+    assert parallel.auto_workers(n, 60) == 1
+    assert parallel.auto_workers(n + 1, 60) == parallel.default_workers()
+    assert parallel.auto_workers(32, 600) == parallel.default_workers()
+    assert parallel.auto_workers(1, 10**6) == 1
+    monkeypatch.setattr(parallel, "pool_running", lambda: True)  # started earlier: reused
+    m = parallel.IN_PROCESS_BELOW_STARTED // 60
+    assert parallel.auto_workers(m, 60) == 1
+    assert parallel.auto_workers(m + 1, 60) == parallel.default_workers()
+    assert parallel.auto_workers(64, 60) == parallel.default_workers()
+
+
+def test_pool_running_reflects_this_process_pool():
+    parallel.shutdown()
+    assert not parallel.pool_running()
+    assert parallel.run_tasks(abs, [-1, -2], workers=2) == [1, 2]
+    assert parallel.pool_running()  # two workers, kept for the next call
+    parallel.shutdown()
+    assert not parallel.pool_running()
