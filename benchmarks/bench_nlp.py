@@ -69,6 +69,10 @@ def _run_case(tree: str, code: str | None) -> tuple[float, float | None]:
     return seconds, aesr
 
 
+def _fmt(value: float | None, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
 def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -95,9 +99,8 @@ def issue13(old: str, new: str, repeat: int, old_6000: bool) -> None:
     for name, med, aesr in rows:
         o, n = med["old"], med["new"]
         ratio = "-" if o is None else f"{n / o:.2f}"
-        fmt = lambda v: "-" if v is None else f"{v:.3f}"  # noqa: E731
-        fa = lambda v: "-" if v is None else f"{v:.6f}"  # noqa: E731
-        print(f"| {name} | {fmt(o)} | {fmt(n)} | {ratio} | {fa(aesr.get('old'))} | {fa(aesr.get('new'))} |")
+        print(f"| {name} | {_fmt(o, 3)} | {_fmt(n, 3)} | {ratio} | {_fmt(aesr.get('old'), 6)} "
+              f"| {_fmt(aesr.get('new'), 6)} |")
     n600 = rows[0][1]["new"]
     n6000 = rows[2][1]["new"]
     print(f"\nnew N = 6000 / new N = 600 (one start): {n6000 / n600:.1f}x")

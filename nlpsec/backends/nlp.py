@@ -535,8 +535,9 @@ def solve(
         ``{"max_iter": 100}`` Ipopt iterations per solve), ``polish`` (how many of the
         best distinct local optima get the active-set local search of :func:`_polish`,
         default 6; 0 turns it off), ``coarse`` (when N > 2 * coarse, each start is first
-        solved on ``coarse`` slots and refined on N, see :func:`_ipopt_coarse_to_fine`;
-        default 60, 0 turns it off), ``verbose`` (Ipopt prints).
+        solved on ``coarse`` slots and refined on N, see :func:`_ipopt_coarse_to_fine`,
+        and the local search makes its moves on ``coarse`` slots, see :func:`_polish`;
+        default 60, 0 turns both off), ``verbose`` (Ipopt prints).
     """
     opts = merge_options("nlp", options, _DEFAULTS, starts)
     for name in ("polish", "coarse"):
