@@ -19,9 +19,9 @@ on a point that passed :func:`check_feasible`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
-from statistics import NormalDist
 
 import numpy as np
 
@@ -56,14 +56,19 @@ def dispersion_coefficients(scenario: Scenario) -> tuple[float, float]:
     return q_inverse(scenario.eps_bob) * scale, q_inverse(scenario.eps_eve) * scale
 
 
+@functools.lru_cache(maxsize=64)
 def q_inverse(eps: float) -> float:
     """Q^-1(eps): the x with P(Z > x) = eps for a standard normal Z.
 
-    From the standard library (Wichura's AS 241, relative error ~1e-16; it agrees with
-    ``scipy.stats.norm.isf`` to 1 ulp): importing ``scipy.stats`` took 1.5 to 2 s, most
-    of ``import nlpsec`` and of every worker process's start-up (issue 13).
+    ``-scipy.special.ndtri(eps)``, which is what ``scipy.stats.norm.isf`` computes, bit
+    for bit, imported on first use: importing ``scipy.stats`` took 1.5 to 2 s, most of
+    ``import nlpsec`` and of every worker process's start-up, ``scipy.special`` about 0.5 s
+    more than numpy (issue 13). The standard library's ``NormalDist`` differs by 1 ulp
+    at eps = 1e-5, which moved one SCA regression value by 4e-6.
     """
-    return -NormalDist().inv_cdf(eps)
+    from scipy.special import ndtri
+
+    return -float(ndtri(eps))
 
 
 def _as_arrays(scenario: Scenario, trajectory, power) -> tuple[np.ndarray, np.ndarray]:

@@ -79,14 +79,15 @@ log = logging.getLogger(__name__)
 
 #: :func:`auto_workers` runs a job in this process when starts x slots is below this and
 #: no pool is running yet. Measured by ``benchmarks/bench_nlp.py --pool`` (paper scenario,
-#: 2 shared cores, load 3.3 to 3.5, so rough): one start costs 0.44 to 0.53 ms per slot
-#: in this process (0.032 s at N = 60, 0.26 s at N = 600); a new 2-worker pool costs
-#: 0.83 s more than one already started (each worker imports nlpsec and CasADi and
-#: builds its own solvers; 4.1 s before ``import nlpsec`` stopped importing scipy.stats).
-#: On 2 workers a job of W seconds then takes about 0.83 + W / 2 s, which beats W only
-#: for W > 1.7 s, i.e. 3100 to 3800 slot-starts; with the cores shared it pays later still
-#: (64 starts at N = 60 in a fresh process, load 4 to 5: 5.5 s in this process, 5.7 to
-#: 8.9 s on a new pool). Hence 4096: up to 68 starts at N = 60, 6 at N = 600.
+#: 2 shared cores, load 3 to 3.5, so rough): one start costs 0.39 to 0.55 ms per slot
+#: in this process (0.033 s at N = 60, 0.24 s at N = 600); a new 2-worker pool costs
+#: 0.83 to 0.91 s more than one already started (each worker imports nlpsec, CasADi and
+#: scipy.special and builds its own solvers; 4.1 s while ``import nlpsec`` imported
+#: scipy.stats). On 2 workers a job of W seconds then takes about 0.9 + W / 2 s, which
+#: beats W only for W > 1.8 s, i.e. 3300 to 4600 slot-starts; with the cores shared it
+#: pays later still (64 starts at N = 60 in a fresh process, load 3.5 to 4.5: 2.5 to 5.0 s
+#: in this process, 4.1 to 7.6 s on a new pool). Hence 4096: up to 68 starts at N = 60,
+#: 6 at N = 600.
 IN_PROCESS_BELOW = 4096
 
 #: The same threshold when this process's pool is already running (no start-up to pay):
