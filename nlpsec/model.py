@@ -19,11 +19,11 @@ on a point that passed :func:`check_feasible`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import norm
 
 from .scenario import Scenario
 
@@ -53,7 +53,22 @@ def dispersion_coefficients(scenario: Scenario) -> tuple[float, float]:
     if math.isinf(scenario.L):
         return 0.0, 0.0
     scale = 1.0 / (math.sqrt(scenario.L) * LN2)
-    return float(norm.isf(scenario.eps_bob)) * scale, float(norm.isf(scenario.eps_eve)) * scale
+    return q_inverse(scenario.eps_bob) * scale, q_inverse(scenario.eps_eve) * scale
+
+
+@functools.lru_cache(maxsize=64)
+def q_inverse(eps: float) -> float:
+    """Q^-1(eps): the x with P(Z > x) = eps for a standard normal Z.
+
+    ``-scipy.special.ndtri(eps)``, which is what ``scipy.stats.norm.isf`` computes, bit
+    for bit, imported on first use: importing ``scipy.stats`` took 1.5 to 2 s, most of
+    ``import nlpsec`` and of every worker process's start-up, ``scipy.special`` about 0.5 s
+    more than numpy (issue 13). The standard library's ``NormalDist`` differs by 1 ulp
+    at eps = 1e-5, which moved one SCA regression value by 4e-6.
+    """
+    from scipy.special import ndtri
+
+    return -float(ndtri(eps))
 
 
 def _as_arrays(scenario: Scenario, trajectory, power) -> tuple[np.ndarray, np.ndarray]:
