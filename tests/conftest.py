@@ -1,3 +1,4 @@
+import copy
 import json
 import math
 import pathlib
@@ -7,7 +8,9 @@ import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from nlpsec import Scenario, aesr, check_feasible
+import nlpsec
+from nlpsec import Scenario, aesr, check_feasible, solve
+from nlpsec.bound import upper_bound as _upper_bound
 
 REFERENCE = json.loads((pathlib.Path(__file__).parent / "reference_values.json").read_text())
 
@@ -21,6 +24,40 @@ def assert_valid_solution(sol, tol=1e-6):
     assert sol.aesr == aesr(sol.scenario, sol.trajectory, sol.power)
     assert np.all(sol.power >= 0.0), "returned power must be >= 0 exactly"
     assert np.isfinite(sol.aesr)
+
+
+# ---- results computed once per test session --------------------------------------
+# The certified bound and the solves are deterministic functions of their arguments
+# (tests/test_bound.py pins the bounds, tests/test_regression.py the solves, and
+# test_sca_is_bit_reproducible / test_same_seed_same_result_any_workers check it), so
+# each (scenario, options) is computed once and every test that asserts on it gets its
+# own deep copy: no test can change what another one sees.
+_BOUNDS: dict = {}
+_SOLUTIONS: dict = {}
+
+
+def bound_of(scenario, **options):
+    """``nlpsec.upper_bound(scenario, **options)``, computed once per session."""
+    key = (scenario, tuple(sorted(options.items())))
+    if key not in _BOUNDS:
+        _BOUNDS[key] = _upper_bound(scenario, **options)
+    return copy.deepcopy(_BOUNDS[key])
+
+
+def solved(scenario, backend="nlp", scheme="jtpo", seed=0, **options):
+    """``nlpsec.solve(scenario, backend, scheme, seed=seed, **options)``, computed once per
+    session (the regression cases and the backend tests assert on the same solve)."""
+    key = (scenario, backend, scheme, seed, tuple(sorted(options.items())))
+    if key not in _SOLUTIONS:
+        _SOLUTIONS[key] = solve(scenario, backend=backend, scheme=scheme, seed=seed, **options)
+    return copy.deepcopy(_SOLUTIONS[key])
+
+
+@pytest.fixture
+def shared_bounds(monkeypatch):
+    """Code under test that calls ``nlpsec.upper_bound`` in this process (the harness run
+    in-process, backend "global") gets the session's bounds: the same values, computed once."""
+    monkeypatch.setattr(nlpsec, "upper_bound", bound_of)
 
 
 @pytest.fixture(scope="session")

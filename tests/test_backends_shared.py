@@ -3,7 +3,9 @@ single start is recorded, the best feasible point is chosen by one rule, a Solut
 round-trips through JSON, returned powers are >= 0 exactly, and a callback can stop
 the run. Each test runs against every multi-start backend in BACKENDS."""
 
+import copy
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -62,12 +64,19 @@ def test_issue10_single_slot_init_is_never_lost(backend):
     assert sol.starts[1].converged and sol.starts[1].aesr > value
 
 
-@pytest.mark.parametrize("backend", MULTISTART)
-def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
+@functools.lru_cache(maxsize=None)
+def _geometry9_sca_point() -> dict:
+    """Algorithm 1 from the paper's start on GEOMETRY_9, the SCA's own point before any
+    repair; deterministic (test_sca_is_bit_reproducible), so run once for both backends."""
     from nlpsec.backends.sca import algorithm1
 
     _, q0, P0 = initial_guess(GEOMETRY_9, 0, 0)
-    raw = algorithm1(GEOMETRY_9, q0, P0)  # the SCA's own point, before any repair
+    return algorithm1(GEOMETRY_9, q0, P0)
+
+
+@pytest.mark.parametrize("backend", MULTISTART)
+def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
+    raw = copy.deepcopy(_geometry9_sca_point())  # the SCA's own point, before any repair
     rates = nlpsec.secrecy_rates(GEOMETRY_9, raw["q"], raw["P"], clip=False)
     powered = raw["P"] > 1e-6 * GEOMETRY_9.p_max
     assert powered.sum() > (powered & (rates > 0)).sum() > 0  # some powered slots are negative

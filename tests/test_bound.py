@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from nlpsec import Scenario, aesr, solve, upper_bound
 from nlpsec.bound import BOUND_STATUSES, _box_bound, _Slots
 
-from conftest import REFERENCE, random_designs, scenarios
+from conftest import REFERENCE, bound_of, random_designs, scenarios
 
 
 
@@ -72,8 +72,8 @@ def test_bound_is_above_the_backends(backend, scenario):
 
 def test_bound_covers_designs_at_the_feasibility_tolerance(paper42):
     # check_feasible accepts 1e-6 relative excess; the bound widens its relaxation by as much
-    b_exact = upper_bound(paper42, feas_tol=0.0, pivot_evals=0)
-    b = upper_bound(paper42, pivot_evals=0)
+    b_exact = bound_of(paper42, feas_tol=0.0, pivot_evals=0)
+    b = bound_of(paper42, pivot_evals=0)
     assert b.value >= b_exact.value
     assert b.params["feas_tol"] == 1e-6
 
@@ -90,7 +90,7 @@ BOUND_RTOL = 3e-4
 @pytest.mark.parametrize("T", [42.0, 60.0])
 def test_bound_regression_and_gap(T):
     key = f"T{T:g}_L400"
-    b = upper_bound(Scenario.paper(T=T))
+    b = bound_of(Scenario.paper(T=T))
     best = REFERENCE["nlp"]["jtpo"][key]
     assert b.status == "optimal", b.message
     assert b.value >= best                     # validity, no tolerance
@@ -102,8 +102,8 @@ def test_bound_regression_and_gap(T):
 def test_pivot_tightens_a_short_flight_and_stays_valid():
     # T = 40 s: the UAV turns before it reaches Bob, the case the pivot search is for
     s = Scenario.paper(T=40.0)
-    plain = upper_bound(s, pivot_evals=0)
-    b = upper_bound(s)
+    plain = bound_of(s, pivot_evals=0)
+    b = bound_of(s)
     sol = solve(s, backend="nlp", starts=8, workers=1)
     assert "pivot_slot" not in plain.params
     assert b.params["pivot_slot"] is not None and b.params["pivot_evaluated"] <= 384 + 3
@@ -117,7 +117,7 @@ def test_pivot_cell_bounds_every_trajectory_through_it():
 
     s = Scenario.paper(T=40.0, L=100.0)
     sl = _Slots.of(s, 1e-6)
-    lam = upper_bound(s, pivot_evals=0).lam
+    lam = bound_of(s, pivot_evals=0).lam
     bb = _slot_duals(sl, lam, rtol=2e-5, atol=1e-7, max_boxes=4_000_000, max_rounds=200)
     m = _pivot_slot(sl, bb)
     assert m is not None
@@ -134,31 +134,31 @@ def test_pivot_cell_bounds_every_trajectory_through_it():
 
 
 def test_no_pivot_when_the_uav_can_hover(paper60):
-    assert "pivot_slot" not in upper_bound(paper60).params
+    assert "pivot_slot" not in bound_of(paper60).params
 
 
 def test_infinite_blocklength_bound_is_above_the_finite_one(paper42):
     # dispersion only lowers the rate, pointwise, so the relaxations are nested
-    inf = upper_bound(paper42.replace(L=math.inf), pivot_evals=0)
-    fin = upper_bound(paper42, pivot_evals=0)
+    inf = bound_of(paper42.replace(L=math.inf), pivot_evals=0)
+    fin = bound_of(paper42, pivot_evals=0)
     assert inf.value >= fin.value
 
 
 def test_a_limit_gives_a_valid_looser_bound(paper42):
-    loose = upper_bound(paper42, max_boxes=20_000, pivot_evals=0)
-    fine = upper_bound(paper42, pivot_evals=0)
+    loose = bound_of(paper42, max_boxes=20_000, pivot_evals=0)
+    fine = bound_of(paper42, pivot_evals=0)
     assert loose.status == "max_iter"
     assert loose.value >= fine.value >= REFERENCE["nlp"]["jtpo"]["T42_L400"]
 
 
 def test_given_multiplier_is_certified_alone(paper42):
-    b = upper_bound(paper42, lam=6.0, pivot_evals=0)
+    b = bound_of(paper42, lam=6.0, pivot_evals=0)
     assert b.lam == 6.0 and b.params["lam_tried"] == [6.0]
-    assert b.value >= upper_bound(paper42, pivot_evals=0).value   # the search can only do better
+    assert b.value >= bound_of(paper42, pivot_evals=0).value   # the search can only do better
 
 
 def test_slot_bounds_are_above_their_feasible_values(paper60):
-    b = upper_bound(paper60)
+    b = bound_of(paper60)
     assert b.slot_values.shape == (paper60.N,)
     assert np.all(b.slot_values >= b.slot_lower)
     # the first and last slots are pinned to q_I and q_F, far from Bob: they send nothing

@@ -52,7 +52,7 @@ def test_signal_stops_workers_and_keeps_finished_cases(tmp_path, sig, code):
     # of the bound) are still running on both workers when the signal arrives
     proc = subprocess.Popen(
         [sys.executable, "-m", "compare.gap", "--T", "60", "42", "40", "--L", "400", "--schemes", "jtpo",
-         "--starts", "4", "--workers", "2", "--no-figures", "--out", str(tmp_path)],
+         "--starts", "1", "--workers", "2", "--no-figures", "--out", str(tmp_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path)
     try:
         sel = selectors.DefaultSelector()

@@ -17,7 +17,7 @@ from nlpsec.backends.globalopt import budget_power, via_point_design
 from nlpsec.bound import _box_bound, _row_value, _Slots
 from nlpsec.chain import ChainRelaxation
 
-from conftest import assert_valid_solution, random_designs, scenarios
+from conftest import assert_valid_solution, bound_of, random_designs, scenarios
 
 # The two geometries of issue 10 (random Bob, Eve, start and end).
 TURN67 = dict(T=67.0, L=1000.0, bob=(-276.2, 17.2), eve=(-40.7, -437.7), q_start=(113.1, 282.1),
@@ -71,7 +71,7 @@ def test_negative_power_is_never_feasible_and_bound_is_zero_where_eve_is_closer(
 def test_designs_at_the_feasibility_tolerance_stay_below_the_bound():
     s = Scenario.paper(T=60.0, L=100.0)
     sol = solve(s, backend="nlp", starts=2, workers=1)
-    b = upper_bound(s)
+    b = bound_of(s)
     tol = 1e-6
     P = np.minimum(sol.power * (1 + 0.9 * tol), s.p_max * (1 + 0.9 * tol))
     assert check_feasible(s, sol.trajectory, P).ok
@@ -129,7 +129,7 @@ def test_via_point_design_is_feasible_and_finds_the_hidden_positive_rate():
 
 # ---- the backend ----------------------------------------------------------------------
 
-def test_global_certifies_the_paper_case():
+def test_global_certifies_the_paper_case(shared_bounds):
     s = Scenario.paper(T=60.0)
     sol = solve(s, backend="global", workers=1)
     assert_valid_solution(sol)
@@ -139,7 +139,7 @@ def test_global_certifies_the_paper_case():
     assert sol.certified_gap <= 1e-3
 
 
-def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design():
+def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design(shared_bounds):
     s = Scenario.paper(**HIDDEN87)
     q, P = via_point_design(s, 41, (-64.30, -2.14))
     P = np.zeros(s.N)
@@ -154,7 +154,7 @@ def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design():
     assert sol.status in ("optimal", "max_iter")
 
 
-def test_global_on_the_turning_geometry_keeps_the_nlp_value_and_a_valid_bound():
+def test_global_on_the_turning_geometry_keeps_the_nlp_value_and_a_valid_bound(shared_bounds):
     s = Scenario.paper(**TURN67)
     sol = solve(s, backend="global", workers=1, starts=32, time_limit=10.0, chain=False)
     assert_valid_solution(sol)
@@ -162,7 +162,7 @@ def test_global_on_the_turning_geometry_keeps_the_nlp_value_and_a_valid_bound():
     assert sol.aesr <= sol.upper_bound <= 0.4370216   # never looser than the first bound
 
 
-def test_global_zero_geometry_is_optimal_with_aesr_zero():
+def test_global_zero_geometry_is_optimal_with_aesr_zero(shared_bounds):
     s = Scenario.paper(L=math.inf, bob=(5000.0, 5000.0), eve=(200.0, 0.0))
     sol = solve(s, backend="global", workers=1)
     assert sol.status == "optimal" and sol.aesr == 0.0 and sol.upper_bound == 0.0
@@ -189,12 +189,8 @@ def test_global_supports_the_joint_scheme_only(scheme, monkeypatch):
 def test_global_reports_a_failed_bound_as_a_status_not_a_number(monkeypatch):
     import dataclasses as dc
 
-    import nlpsec.bound as bound_module
-
-    real = bound_module.upper_bound
-
-    def broken(scenario, **kw):
-        return dc.replace(real(scenario, **kw), value=math.inf, status="solver_error", message="injected")
+    def broken(scenario, **kw):   # the real bound (the session's), then broken
+        return dc.replace(bound_of(scenario, **kw), value=math.inf, status="solver_error", message="injected")
 
     monkeypatch.setattr(nlpsec, "upper_bound", broken)
     sol = solve(Scenario.paper(T=60.0), backend="global", workers=1, starts=2, chain=False)

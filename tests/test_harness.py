@@ -14,7 +14,7 @@ ALL_FIGURES = {f"{stem}.{ext}" for stem in FIGURE_STEMS for ext in ("png", "pdf"
 EXPECTED_FIGURES = {name for name in ALL_FIGURES if not name.startswith("fig5")}
 
 
-def test_tiny_study_writes_every_file(tmp_path, capsys):
+def test_tiny_study_writes_every_file(tmp_path, capsys, shared_bounds):
     out = tmp_path / "res"
     rc = gap.main(["--T", "60", "--L", "400", "--starts", "2", "--workers", "2", "--out", str(out)])
     assert rc == 0
@@ -100,12 +100,13 @@ def test_unwritable_out(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
-def test_geometry_study(tmp_path):
+def test_geometry_study(tmp_path, shared_bounds):
     geos = gap.random_geometries(3, seed=1)
     assert len(geos) == 3 and geos[0].bob != geos[1].bob
     assert gap.random_geometries(3, seed=1) == geos
+    # in this process (--workers 1), so the paper case's bound is the session's (test_bound's)
     rc = gap.main(["--T", "42", "--L", "400", "--schemes", "jtpo", "--starts", "2", "--geometries", "2",
-                   "--no-figures", "--out", str(tmp_path)])
+                   "--workers", "1", "--no-figures", "--out", str(tmp_path)])
     assert rc == 0
     doc = json.loads((tmp_path / "gap.json").read_text())
     assert len(doc["geometries"]) == 2
@@ -117,7 +118,8 @@ def test_geometry_study(tmp_path):
 def test_dask_cluster_gives_the_same_results(tmp_path):
     distributed = pytest.importorskip("distributed")
     local, remote = tmp_path / "local", tmp_path / "dask"
-    base = ["--T", "42", "--L", "400", "--schemes", "jtpo", "poft", "--starts", "2", "--no-figures", "--no-bound"]
+    # one case is one task on the cluster whatever the schemes: one scheme, both backends
+    base = ["--T", "42", "--L", "400", "--schemes", "jtpo", "--starts", "2", "--no-figures", "--no-bound"]
     assert gap.main(base + ["--workers", "1", "--out", str(local)]) == 0
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:

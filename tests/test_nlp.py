@@ -11,7 +11,7 @@ import nlpsec
 import nlpsec.starts
 from nlpsec import Scenario, solve
 
-from conftest import REFERENCE, assert_valid_solution
+from conftest import REFERENCE, assert_valid_solution, solved
 
 # A converged Ipopt point (tol 1e-9) reproduces its AESR to ~1e-8; 2e-6 leaves room for
 # another BLAS/MUMPS build. A different local optimum (they differ by >= 1e-4 here)
@@ -21,7 +21,7 @@ REF_ATOL = 2e-6
 
 @pytest.mark.parametrize("T, floor", [(42.0, 0.8200), (60.0, 1.1640)])
 def test_jtpo_regression(T, floor):
-    sol = solve(Scenario.paper(T=T), backend="nlp", starts=32, seed=0)
+    sol = solved(Scenario.paper(T=T), backend="nlp", starts=32, seed=0)   # test_regression's solve
     assert sol.success, sol.message
     assert_valid_solution(sol)
     assert sol.aesr >= floor
@@ -46,7 +46,7 @@ def test_single_start_lands_on_the_sca_local_optimum(paper60):
 
 @pytest.mark.parametrize("scheme", ["poft", "ftp-inf"])
 def test_benchmark_schemes_are_feasible_and_below_jtpo(paper42, scheme):
-    sol = solve(paper42, scheme=scheme, starts=8)
+    sol = solved(paper42, scheme=scheme, starts=32)     # test_regression's 42/400 solve
     assert_valid_solution(sol)
     assert sol.scheme == scheme and sol.backend == "nlp"
     assert sol.aesr < REFERENCE["nlp"]["jtpo"]["T42_L400"]

@@ -14,12 +14,12 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def _readme_example() -> str:
     """The README's API example (the first Python block of its API section), as a user
-    saves it: no main guard. starts=32 becomes starts=8, workers=2 for speed; an
+    saves it: no main guard. starts=32 becomes starts=2, workers=2 for speed; an
     explicit workers >= 2 always uses the pool, and the last line proves it did."""
     text = open(os.path.join(ROOT, "README.md")).read()
     block = text.split("## API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
     assert 'nlpsec.solve(s, backend="nlp", starts=32)' in block and "__main__" not in block
-    block = block.replace("starts=32)", "starts=8, workers=2)")
+    block = block.replace("starts=32)", "starts=2, workers=2)")
     return block + 'print("AESR", repr(best.aesr), best.status)\nprint("POOL", len(nlpsec.parallel._POOL.workers))\n'
 
 
@@ -40,7 +40,7 @@ def _check(proc, expected):
 
 @pytest.fixture(scope="module")
 def in_process_aesr():
-    return nlpsec.solve(Scenario.paper(T=60.0, L=400), backend="nlp", starts=8, workers=1).aesr
+    return nlpsec.solve(Scenario.paper(T=60.0, L=400), backend="nlp", starts=2, workers=1).aesr
 
 
 def test_script_without_main_guard(tmp_path, in_process_aesr):
@@ -66,11 +66,11 @@ def test_python_c(tmp_path, in_process_aesr):
 def test_repl(tmp_path):
     # python -i reading stdin is the interactive interpreter: __main__ has no file
     code = ("import nlpsec\n"
-            "b = nlpsec.solve(nlpsec.Scenario.paper(T=42.0), starts=4, workers=2, polish=0)\n"
+            "b = nlpsec.solve(nlpsec.Scenario.paper(T=42.0), starts=2, workers=2, polish=0)\n"
             "print('AESR', repr(b.aesr), b.status); print('POOL', len(nlpsec.parallel._POOL.workers))\n")
     proc = subprocess.run([sys.executable, "-i"], input=code, capture_output=True, text=True, env=_env(),
                           cwd=tmp_path, timeout=300)
-    in_process = nlpsec.solve(Scenario.paper(T=42.0), starts=4, workers=1, polish=0).aesr
+    in_process = nlpsec.solve(Scenario.paper(T=42.0), starts=2, workers=1, polish=0).aesr
     assert proc.returncode == 0, proc.stderr
     lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines() if line.startswith(("AESR ", "POOL ")))
     assert lines == {"AESR": f"{in_process!r} optimal", "POOL": "2"}

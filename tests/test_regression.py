@@ -11,9 +11,9 @@ import pathlib
 
 import pytest
 
-from nlpsec import Scenario, solve
+from nlpsec import Scenario
 
-from conftest import assert_valid_solution
+from conftest import assert_valid_solution, solved
 
 VALUES = json.loads((pathlib.Path(__file__).parent / "regression_values.json").read_text())
 
@@ -30,7 +30,8 @@ def test_aesr(key, expected):
     T, L, scheme, backend = key.split("/")
     scenario = Scenario.paper(T=float(T), L=float(L))
     kw = {"starts": VALUES["starts"]} if backend == "nlp" else {}
-    sol = solve(scenario, backend=backend, scheme=scheme, seed=VALUES["seed"], **kw)
+    # the same solve as test_nlp.test_jtpo_regression and test_sca.test_regression (L = 400)
+    sol = solved(scenario, backend=backend, scheme=scheme, seed=VALUES["seed"], **kw)
     assert sol.success, sol.message
     assert_valid_solution(sol)
     assert sol.aesr == pytest.approx(expected, abs=ATOL)

@@ -14,7 +14,7 @@ import nlpsec
 from nlpsec import SCHEMES, STATUSES, Scenario, solve
 from nlpsec.backends import nlp
 
-from conftest import assert_valid_solution, scenarios
+from conftest import assert_valid_solution, scenarios, solved
 
 def _options(backend):
     return {"starts": 2, "workers": 1, "polish": 1} if backend == "nlp" else {"sca_max_iter": 40}
@@ -150,7 +150,8 @@ def test_sca_subproblem_exception_is_a_status(paper42, monkeypatch):
 
 # ---- reproducibility -------------------------------------------------------------------
 def test_sca_is_bit_reproducible(paper60):
-    a, b = solve(paper60, backend="sca"), solve(paper60, backend="sca")
+    # the session's solve (earlier in this process) and a new one
+    a, b = solved(paper60, backend="sca"), solve(paper60, backend="sca")
     assert a.aesr == b.aesr
     np.testing.assert_array_equal(a.trajectory, b.trajectory)
     np.testing.assert_array_equal(a.power, b.power)

@@ -12,7 +12,7 @@ from nlpsec import Scenario, solve
 from nlpsec.backends.sca import SCAProblems, algorithm1
 from nlpsec.starts import initial_guess
 
-from conftest import REFERENCE, assert_valid_solution
+from conftest import REFERENCE, assert_valid_solution, solved
 
 # Clarabel solves each subproblem to 1e-8 (gap and feasibility) and Algorithm 1 stops
 # at a fractional increase of 1e-6; the converged AESR reproduces to ~1e-8 here, and
@@ -23,7 +23,7 @@ REF_ATOL = 2e-6
 @pytest.mark.parametrize("scheme", nlpsec.SCHEMES)
 @pytest.mark.parametrize("T", [42.0, 60.0])
 def test_regression(scheme, T):
-    sol = solve(Scenario.paper(T=T), backend="sca", scheme=scheme)
+    sol = solved(Scenario.paper(T=T), backend="sca", scheme=scheme)   # test_regression's solve
     assert sol.success, sol.message
     assert_valid_solution(sol)
     ref = REFERENCE["sca"][scheme]
@@ -44,7 +44,7 @@ def test_jtpo_beats_both_benchmarks_and_trails_the_nlp(T):
 
 
 def test_history_is_monotone(paper60):
-    sol = solve(paper60, backend="sca")
+    sol = solved(paper60, backend="sca")
     values = [h["aesr"] for h in sol.history]
     assert len(values) == sol.iterations + 1
     assert all(b >= a - 1e-7 * a for a, b in zip(values[1:], values[2:]))
