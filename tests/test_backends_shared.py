@@ -16,7 +16,7 @@ from nlpsec import multistart
 from nlpsec.backends import get_backend
 from nlpsec.starts import initial_guess
 
-from conftest import assert_valid_solution
+from conftest import assert_valid_solution, solved
 
 # The multi-start backends; "global" wraps them (its own guarantees: tests/test_global.py).
 MULTISTART = [b for b in BACKENDS if b != "global"]
@@ -106,7 +106,8 @@ def test_init_never_lost_on_the_paper_geometry(backend, T):
     # tolerance): the init itself must then be returned, not the slightly worse point
     s = Scenario.paper(T=T)
     other = "sca" if backend == "nlp" else "nlp"
-    init = solve(s, backend=other, starts=4, workers=1)
+    # the other backend's design of test_regression (the NLP's: 32 starts)
+    init = solved(s, backend=other, **({"starts": 32} if other == "nlp" else {}))
     sol = solve(s, backend=backend, init=init, starts=1, workers=1, **FAST[backend])
     assert_valid_solution(sol)
     assert sol.aesr >= init.aesr

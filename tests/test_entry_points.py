@@ -180,7 +180,7 @@ def test_cli_solve_json_to_stdout(capsys):
     assert "AESR:" in captured.err
 
 
-def test_cli_bound(tmp_path, capsys):
+def test_cli_bound(tmp_path, capsys, shared_bounds):   # one bound, three outputs
     small = ["--T", "12", "--q-start", "20", "30", "--q-end", "20", "-30"]
     assert cli_main(["bound", *small]) == 0
     text = capsys.readouterr().out

@@ -17,7 +17,7 @@ from nlpsec.backends.globalopt import budget_power, via_point_design
 from nlpsec.bound import _box_bound, _row_value, _Slots
 from nlpsec.chain import ChainRelaxation
 
-from conftest import assert_valid_solution, bound_of, random_designs, scenarios
+from conftest import assert_valid_solution, bound_of, random_designs, scenarios, solved
 
 # The two geometries of issue 10 (random Bob, Eve, start and end).
 TURN67 = dict(T=67.0, L=1000.0, bob=(-276.2, 17.2), eve=(-40.7, -437.7), q_start=(113.1, 282.1),
@@ -70,7 +70,7 @@ def test_negative_power_is_never_feasible_and_bound_is_zero_where_eve_is_closer(
 
 def test_designs_at_the_feasibility_tolerance_stay_below_the_bound():
     s = Scenario.paper(T=60.0, L=100.0)
-    sol = solve(s, backend="nlp", starts=2, workers=1)
+    sol = solved(s, backend="nlp", starts=32)     # test_regression's 60/100 design
     b = bound_of(s)
     tol = 1e-6
     P = np.minimum(sol.power * (1 + 0.9 * tol), s.p_max * (1 + 0.9 * tol))

@@ -115,7 +115,7 @@ def test_rebuild_loop_gives_the_same_iterates(paper42):
 
 
 def test_sca_from_the_nlp_solution_stays_there(paper42):
-    best = solve(paper42, backend="nlp", starts=4)
+    best = solved(paper42, backend="nlp", starts=32)   # test_regression's 42/400 design
     sol = solve(paper42, backend="sca", init=best)
     assert_valid_solution(sol)
     assert sol.aesr >= best.aesr - 1e-6
