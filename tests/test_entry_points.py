@@ -45,6 +45,12 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT as a terminal user has it. A test run started in the
+    background (``cmd &``, nohup) inherits SIGINT ignored, and Python keeps it ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_signal_stops_workers_and_keeps_finished_cases(tmp_path, sig, code):
@@ -53,7 +59,8 @@ def test_signal_stops_workers_and_keeps_finished_cases(tmp_path, sig, code):
     proc = subprocess.Popen(
         [sys.executable, "-m", "compare.gap", "--T", "60", "42", "40", "--L", "400", "--schemes", "jtpo",
          "--starts", "1", "--workers", "2", "--no-figures", "--out", str(tmp_path)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path)
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path,
+        preexec_fn=_default_sigint)
     try:
         sel = selectors.DefaultSelector()
         sel.register(proc.stderr, selectors.EVENT_READ)
