@@ -84,7 +84,10 @@ def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
     assert_valid_solution(sol)
     _assert_power_nonnegative(sol)
     assert sol.aesr >= raw["aesr"] > 0.02
-    assert sol.starts[1].converged and sol.starts[1].aesr >= raw["aesr"]
+    # the start from the init converges near it, not to 0 (issue 10: Ipopt switched every
+    # slot off); it may end a few 1e-8 below the init (the SCA point is 0.02050539, Ipopt
+    # from it 0.02050536), and then the init itself is what solve returns (asserted above)
+    assert sol.starts[1].converged and sol.starts[1].aesr >= raw["aesr"] * (1 - 1e-5)
 
 
 def test_repair_switches_off_negative_slots_and_keeps_the_aesr():
