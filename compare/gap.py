@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"backends (default: {' '.join(DEFAULT_BACKENDS)})")
     p.add_argument("--starts", type=positive_int, default=DEFAULT_STARTS, help="NLP multi-start count per solve")
     p.add_argument("--time-limit", type=positive_float, default=DEFAULT_TIME_LIMIT, metavar="S",
-                   help="time limit [s] of the global backend's chain relaxation and seeded starts per case")
+                   help="time limit [s] per case of the certified bound and of the global backend's whole run")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts and geometries")
     p.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: CPUs)")
     p.add_argument("--out", default=None,
@@ -116,7 +116,8 @@ def run_case(task: dict) -> dict:
     scenario = Scenario.from_dict(task["scenario"])
     rows = []
     # the bound first: the global backend starts from it instead of computing it again
-    bound = _bound(scenario) if task.get("bound", True) else None
+    limit = task.get("time_limit", DEFAULT_TIME_LIMIT)
+    bound = _bound(scenario, limit) if task.get("bound", True) else None
     for scheme in task["schemes"]:
         for backend in task["backends"]:
             if backend == "global" and scheme != "jtpo":
@@ -125,7 +126,7 @@ def run_case(task: dict) -> dict:
             try:
                 kw = {"starts": task["starts"], "workers": 1} if backend in ("nlp", "global") else {}
                 if backend == "global":
-                    kw["time_limit"] = task.get("time_limit", DEFAULT_TIME_LIMIT)
+                    kw["time_limit"] = limit
                     if isinstance(bound, nlpsec.Bound) and math.isfinite(bound.value):
                         kw["bound"] = bound
                 sol = solve(scenario, backend=backend, scheme=scheme, seed=task["seed"], **kw)
@@ -143,11 +144,12 @@ def run_case(task: dict) -> dict:
     return case
 
 
-def _bound(scenario: Scenario):
-    """nlpsec.upper_bound(scenario), or the record of its crash; never raises."""
+def _bound(scenario: Scenario, time_limit: float | None = None):
+    """nlpsec.upper_bound(scenario) within ``time_limit`` [s] (a cut bound is valid and
+    looser, status max_iter), or the record of its crash; never raises."""
     t0 = time.perf_counter()
     try:
-        return nlpsec.upper_bound(scenario)
+        return nlpsec.upper_bound(scenario, time_limit=time_limit)
     except Exception as exc:  # a crash is that case's bound status, the solves stand
         return {"value": None, "status": "solver_error", "message": f"{type(exc).__name__}: {exc}",
                 "lam": None, "boxes": 0, "wall_time": time.perf_counter() - t0,

@@ -112,11 +112,14 @@ class ChainRelaxation:
         Tolerances of each cell's branch and bound [relative, bits/channel use].
     min_size : float
         Cells are not split below this edge [m].
+    deadline : float, optional
+        A ``time.perf_counter()`` value by which the initial cells' branch and bounds stop
+        (their values then looser, still valid).
     """
 
     def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = 1e-6,
                  cell_rtol: float = 1e-4, cell_atol: float = 1e-7, min_size: float = 0.02,
-                 max_boxes: int = 4_000_000) -> None:
+                 max_boxes: int = 4_000_000, deadline: float | None = None) -> None:
         if not (math.isfinite(lam) and lam >= 0):
             raise ValueError(f"lam must be a finite number >= 0 [1/W], got {lam!r}")
         self.scenario = scenario
@@ -127,7 +130,9 @@ class ChainRelaxation:
         self.min_size = float(min_size)
         self.max_boxes = int(max_boxes)
         self.boxes = 0
-        self.deadline: float | None = None   # perf_counter() by which refine() must end
+        # perf_counter() by which the cells' branch and bounds must end (the initial ones
+        # here: a cut value is looser, still valid); refine() sets it per round
+        self.deadline: float | None = deadline
         self.last_dp = 0.0                   # wall time of the last chain DP [s]
         self.rounds = 0
         self.pruned = 0
@@ -299,7 +304,7 @@ class ChainRelaxation:
             self.deadline = t0 + time_limit - next_dp
             # new cells need values only as exact as the gap left: a cell's looseness adds
             # at most its rtol to the chain sum's relative value (T = 67 s: gap 4-7 %)
-            if incumbent > 0 and math.isfinite(self.best_value):
+            if incumbent > 0 and math.isfinite(self.best_value) and self.best_value > 0:
                 gap = (self.best_value - incumbent) / self.best_value
                 self.rtol_now = min(max(self.cell_rtol, GAP_SHARE * gap), 1e-2)
             history.append((elapsed, self.best_value))

@@ -148,3 +148,16 @@ def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(mo
         solve(Scenario.paper(T=30.0), backend="global", bound=b)
     with pytest.raises(ValueError, match="bound must be"):
         solve(s, backend="global", bound=b.value)
+
+
+def test_a_chain_built_past_its_deadline_is_quick_and_valid():
+    import time
+
+    from nlpsec.chain import ChainRelaxation
+
+    s = Scenario.paper(T=25.0)
+    b = upper_bound(s, pivot_evals=0)
+    c = ChainRelaxation(s, b.lam, deadline=time.perf_counter())   # every cell cut at once
+    st = c.refine(0.0, target=0.0, time_limit=0.01)
+    best = max(aesr(s, q, p) for q, p in random_designs(s, np.random.default_rng(5), 20))
+    assert best > 0 and st.value >= best

@@ -67,7 +67,7 @@ def test_no_bound_leaves_the_columns_empty(tmp_path):
 def test_a_failing_bound_is_a_status(monkeypatch):
     import nlpsec
 
-    def broken(scenario):
+    def broken(scenario, **kw):
         raise RuntimeError("injected")
 
     monkeypatch.setattr(nlpsec, "upper_bound", broken)

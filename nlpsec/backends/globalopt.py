@@ -335,7 +335,8 @@ def solve(
 
     chain_state = None
     if opts["chain"] and not closed() and time.perf_counter() < deadline and math.isfinite(ub):
-        chain = ChainRelaxation(scenario, bound.lam, feas_tol=bound.params.get("feas_tol", 1e-6))
+        chain = ChainRelaxation(scenario, bound.lam, feas_tol=bound.params.get("feas_tol", 1e-6),
+                                deadline=deadline - CHAIN_RESERVE * limit)
         while not closed() and time.perf_counter() < deadline:
             inc = max(best_value(), 0.0)
             target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
