@@ -294,6 +294,8 @@ def solve(
                              callback=search_callback)
         consider(nlp_sol.trajectory, nlp_sol.power, "nlp multi-start")
         log.info("global: nlp multi-start %.6f, bound %.6f", best_value(), ub)
+        # the first estimate of one Ipopt refinement: the longest start of the multi-start
+        longest[0] = max([longest[0], *(r.wall_time for r in nlp_sol.starts)])
     if not closed() and opts["sca"] and fits():
         # the paper's Algorithm 1 lands elsewhere than Ipopt's starts on some geometries
         # (a random one: SCA 0.0292 where the 32-start NLP found 0.0119)
