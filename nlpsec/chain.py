@@ -96,6 +96,9 @@ class ChainState:
     boxes: int
     path: np.ndarray | None
     wall_time: float
+    #: why the last call stopped: "target", "time", "stalled", "empty", "no split" or
+    #: "cell budget" (only "time" means more time could still lower the bound)
+    reason: str = "time"
 
 
 class ChainRelaxation:
@@ -134,6 +137,7 @@ class ChainRelaxation:
         # here: a cut value is looser, still valid); refine() sets it per round
         self.deadline: float | None = deadline
         self.last_dp = 0.0                   # wall time of the last chain DP [s]
+        self.history: list[tuple[float, float]] = []   # (perf_counter(), best bound) per round
         self.rounds = 0
         self.pruned = 0
         self.pruned_max = -math.inf     # largest best-chain value of a pruned cell (sum units)
@@ -254,23 +258,26 @@ class ChainRelaxation:
 
     # ---- the loop ----------------------------------------------------------------
     def refine(self, incumbent: float, *, target: float, time_limit: float,
-               max_cells: int = MAX_CELLS, useful_below: float | None = None) -> ChainState:
+               max_cells: int = MAX_CELLS, useful_below: float | None = None,
+               horizon: float | None = None) -> ChainState:
         """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
         spent; ``incumbent`` is the AESR of a feasible design (the pruning threshold).
 
         ``useful_below``: a bound already known (e.g. :func:`nlpsec.upper_bound`'s). The
         chain only helps once its own bound is below it, so the loop also stops when, at
         the rate of its last rounds, it would not get there within the time left (checked
-        after ``STALL_AFTER`` seconds: its first rounds are not a rate).
+        after ``STALL_AFTER`` seconds of rounds over all calls: its first rounds are not a
+        rate). ``horizon`` [s]: the time the caller may still give the chain over all its
+        calls (default ``time_limit``), which that rule compares with.
 
         Returns the state after the last round (its ``value`` is the best bound so far)."""
         t0 = time.perf_counter()
-        history: list[tuple[float, float]] = []   # (elapsed [s], best bound) per round
+        horizon = time_limit if horizon is None else max(horizon, time_limit)
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
         prev_dp = 0.0
         if self.rounds and self.last_dp > time_limit:
             # not even this round's DP fits (a later call with little time left)
-            return self._state(t0)
+            return self._state(t0, "time")
         while True:
             t_dp = time.perf_counter()
             total, through, path = self._chains()
@@ -298,8 +305,9 @@ class ChainRelaxation:
             # in time for it (their values looser, still valid)
             growth = 4.0 if prev_dp <= 0 else min(max(dp_time / prev_dp, 1.5), 4.0)
             next_dp, prev_dp = growth * dp_time, dp_time
-            if (self.best_value <= target or elapsed + next_dp > time_limit
-                    or self.cells.shape[0] == 0):
+            if self.best_value <= target or self.cells.shape[0] == 0 or elapsed + next_dp > time_limit:
+                reason = ("target" if self.best_value <= target else "empty" if self.cells.shape[0] == 0
+                          else "time")
                 break
             self.deadline = t0 + time_limit - next_dp
             # new cells need values only as exact as the gap left: a cell's looseness adds
@@ -307,12 +315,15 @@ class ChainRelaxation:
             if incumbent > 0 and math.isfinite(self.best_value) and self.best_value > 0:
                 gap = (self.best_value - incumbent) / self.best_value
                 self.rtol_now = min(max(self.cell_rtol, GAP_SHARE * gap), 1e-2)
-            history.append((elapsed, self.best_value))
-            if (useful_below is not None and elapsed >= min(STALL_AFTER, 0.5 * time_limit)
-                    and _stalled(history, useful_below, time_limit - elapsed)):
+            now = time.perf_counter()
+            self.history.append((now, self.best_value))
+            ran = now - self.history[0][0]
+            if (useful_below is not None and ran >= min(STALL_AFTER, 0.5 * horizon)
+                    and _stalled(self.history, useful_below, horizon - elapsed)):
                 log.info("chain: stopped at %.6f, above the known bound %.6f, and not getting there "
                          "in the %.1f s left at its current rate", self.best_value, useful_below,
-                         time_limit - elapsed)
+                         horizon - elapsed)
+                reason = "stalled"
                 break
             # split the cells whose best chain is in the upper part of the slack
             size = np.maximum(self.cells[:, 1] - self.cells[:, 0], self.cells[:, 3] - self.cells[:, 2])
@@ -322,6 +333,7 @@ class ChainRelaxation:
             if np.count_nonzero(split) == 0:
                 split = (through > thr) & (size > self.min_size)
                 if np.count_nonzero(split) == 0:
+                    reason = "no split"
                     break
             budget = min(max_cells - self.cells.shape[0], 3 * MAX_SPLITS_PER_ROUND)
             if 3 * np.count_nonzero(split) > budget:
@@ -329,17 +341,18 @@ class ChainRelaxation:
                 idx = np.flatnonzero(split)
                 k = budget // 3
                 if k < 1:
-                    break   # the cell budget is spent: the bound so far stands
+                    reason = "cell budget"   # the bound so far stands
+                    break
                 keep = idx[np.argsort(-through[idx])[:k]]
                 split = np.zeros_like(split)
                 split[keep] = True
             self._split(split)
-        return self._state(t0)
+        return self._state(t0, reason)
 
-    def _state(self, t0: float) -> ChainState:
+    def _state(self, t0: float, reason: str) -> ChainState:
         return ChainState(value=self.best_value, rounds=self.rounds, cells=int(self.cells.shape[0]),
                           pruned=self.pruned, boxes=self.boxes, path=self.best_path,
-                          wall_time=time.perf_counter() - t0)
+                          wall_time=time.perf_counter() - t0, reason=reason)
 
     def _split(self, mask: np.ndarray) -> None:
         c, sl, parent = self.cells[mask], self.slot[mask], self.value[mask]

@@ -54,6 +54,10 @@ SEARCH_SHARE = 0.8
 #: Fraction of ``time_limit`` kept back from the chain relaxation: its last round runs
 #: past its own limit (0.6 s at 55k cells on issue 10's T = 67 s geometry).
 CHAIN_RESERVE = 0.03
+#: The chain runs in calls of this fraction of ``time_limit`` (at least 6 of its last
+#: DPs: a call starts with one and must leave room for splits and the next), each followed
+#: by an Ipopt start from its best path when that path is new.
+CHAIN_SLICE = 0.25
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
              "sca": True, "bound_options": None, "bound": None}
@@ -339,22 +343,32 @@ def solve(
     if opts["chain"] and not closed() and time.perf_counter() < deadline and math.isfinite(ub):
         chain = ChainRelaxation(scenario, bound.lam, feas_tol=bound.params.get("feas_tol", 1e-6),
                                 deadline=deadline - CHAIN_RESERVE * limit)
-        while not closed() and time.perf_counter() < deadline:
+        seeded = None   # the chain path last given to Ipopt
+        while not closed():
             inc = max(best_value(), 0.0)
             target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
             # a reserve for the round that ends after the limit (its chain DP) and the result
             left = deadline - time.perf_counter() - CHAIN_RESERVE * limit
-            chain_state = chain.refine(inc, target=target, time_limit=max(0.0, left),
-                                       useful_below=ub)
+            if left <= 0 or (chain.rounds and left < 3.0 * chain.last_dp):
+                break   # no room for a DP, its splits and the next DP
+            # in slices, so that the chain's best path seeds Ipopt while time is left (issue
+            # 10's T = 87 s geometry: 0.002049 from one 50 s call, 0.002232 with a seed)
+            rounds = chain.rounds
+            chain_state = chain.refine(inc, target=target, useful_below=ub, horizon=left,
+                                       time_limit=min(left, max(CHAIN_SLICE * limit, 6.0 * chain.last_dp)))
             ub = min(ub, chain_state.value)
-            log.info("global: chain bound %.6f, incumbent %.6f, cells %d", ub, inc, chain_state.cells)
-            if chain_state.path is not None and not closed() and fits():
+            log.info("global: chain bound %.6f, incumbent %.6f, cells %d (%s)", ub, inc, chain_state.cells,
+                     chain_state.reason)
+            path = chain_state.path
+            if (path is not None and (seeded is None or not np.array_equal(path, seeded))
+                    and not closed() and fits()):
+                seeded = path
                 anchor = max(cands, key=lambda c: c[0])[1]
-                q = _feasible_blend(scenario, chain_state.path, anchor)
+                q = _feasible_blend(scenario, path, anchor)
                 if q is not None:
                     refine_from(q, budget_power(scenario, q), "chain path")
-            if chain_state.cells == 0 or best_value() <= inc:
-                break   # no progress on the primal side: the chain alone decides the rest
+            if chain_state.reason != "time" or chain.rounds == rounds:
+                break   # the chain is done (or not even one round fits): the bound so far stands
 
     value, q, P, how = max(cands, key=lambda c: c[0])
     if math.isfinite(ub) and ub < value - atol:
