@@ -275,8 +275,8 @@ class ChainRelaxation:
         horizon = time_limit if horizon is None else max(horizon, time_limit)
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
         prev_dp = 0.0
-        if self.rounds and self.last_dp > time_limit:
-            # not even this round's DP fits (a later call with little time left)
+        if self.rounds and 3.0 * self.last_dp > time_limit:
+            # no room for a DP, its splits and the next DP (a later call with little time left)
             return self._state(t0, "time")
         while True:
             t_dp = time.perf_counter()

@@ -52,7 +52,7 @@ def test_global_within_a_short_limit_returns_a_covered_design(paper42):
     assert sol.info["bound_status"] == "max_iter"
 
 
-def test_global_passes_its_own_bound_limit_unless_given(monkeypatch, paper60):
+def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):
     import nlpsec
 
     seen = {}

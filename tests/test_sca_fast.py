@@ -17,8 +17,7 @@ import pytest
 
 import nlpsec
 from nlpsec import Scenario, solve
-from nlpsec.backends.sca import SCAProblems, _exact_aesr, algorithm1
-from nlpsec.model import aesr, dispersion_coefficients
+from nlpsec.backends.sca import SCAProblems, algorithm1
 from nlpsec.starts import initial_guess
 
 OBJ_ATOL = 1e-7
@@ -117,17 +116,6 @@ def test_bad_formulation_is_a_value_error(paper42):
         solve(paper42, backend="sca", formulation="ecos")
     with pytest.raises(ValueError, match="formulation must be one of"):
         SCAProblems(paper42, formulation="ecos")
-
-
-@pytest.mark.parametrize("L", [100.0, math.inf])
-def test_exact_aesr_with_cached_coefficients_is_the_model_bit_for_bit(L):
-    s = Scenario.paper(T=42.0, L=L)
-    rng = np.random.default_rng(0)
-    coeffs = dispersion_coefficients(s)
-    for k in range(5):
-        _, q, P = initial_guess(s, k, 0)
-        P = P * rng.uniform(0.0, 2.0, s.N)
-        assert _exact_aesr(s, coeffs, q, P) == aesr(s, q, P)
 
 
 def test_default_is_the_direct_form(paper42):

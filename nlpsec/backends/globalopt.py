@@ -349,8 +349,8 @@ def solve(
             target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
             # a reserve for the round that ends after the limit (its chain DP) and the result
             left = deadline - time.perf_counter() - CHAIN_RESERVE * limit
-            if left <= 0 or (chain.rounds and left < 3.0 * chain.last_dp):
-                break   # no room for a DP, its splits and the next DP
+            if left <= 0:
+                break
             # in slices, so that the chain's best path seeds Ipopt while time is left (issue
             # 10's T = 87 s geometry: 0.002049 from one 50 s call, 0.002232 with a seed)
             rounds = chain.rounds

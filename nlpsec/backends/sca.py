@@ -48,15 +48,8 @@ import warnings
 import numpy as np
 
 from .. import multistart
-from ..model import (
-    LN2,
-    check_feasible,
-    dispersion,
-    dispersion_coefficients,
-    rate_bracket,
-    snr,
-    sqrt_dispersion,
-)
+from ..model import LN2, check_feasible, dispersion, sqrt_dispersion
+from ..model import aesr as exact_aesr
 from ..scaling import ScaledScenario
 from ..scenario import Scenario
 from ..solution import Solution, StartResult
@@ -633,14 +626,6 @@ class _PowerCone(_Cone):
 _CVXPY_OK = {"optimal": "optimal", "optimal_inaccurate": "inaccurate"}
 
 
-def _exact_aesr(scenario: Scenario, coeffs: tuple[float, float], q, P) -> float:
-    """:func:`nlpsec.model.aesr` (eq. (4) with [.]^+, times 1 - eps) with the dispersion
-    coefficients computed once per run instead of once per call (the same operations, so
-    the same bits; ``tests/test_sca_fast.py`` checks it)."""
-    rates = np.maximum(rate_bracket(*snr(scenario, q, P), *coeffs), 0.0)
-    return float((1.0 - scenario.eps_bob) * np.mean(rates))
-
-
 def _fail_status(cvxpy_status: str) -> str:
     return "max_iter" if cvxpy_status == "user_limit" else "solver_error"
 
@@ -676,8 +661,7 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
     q = np.array(q0, dtype=float)
     p = np.clip(np.asarray(P0, dtype=float) / scenario.p_max, 0.0, 1.0)
     u, z = probs.tight_slacks(q, p)
-    coeffs = dispersion_coefficients(scenario)
-    value = _exact_aesr(scenario, coeffs, q, p * scenario.p_max)
+    value = exact_aesr(scenario, q, p * scenario.p_max)
     history = [{"iteration": 0, "aesr": value, "trajectory_objective": None, "power_objective": None,
                 "trajectory_status": None, "power_status": None, "time": time.perf_counter() - t0}]
     status, message, decreases = "max_iter", f"stopped at max_iter = {max_iter}", []
@@ -710,7 +694,7 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
             status, message = failed
             break
         u, z = probs.tight_slacks(q_new, p_new, res["u"], res["z"])
-        new_value = _exact_aesr(scenario, coeffs, q_new, p_new * scenario.p_max)
+        new_value = exact_aesr(scenario, q_new, p_new * scenario.p_max)
         rec.update(aesr=new_value, time=time.perf_counter() - t0)
         history.append(rec)
         log.debug("Algorithm 1 iteration %d: AESR %.9f", it, new_value)
