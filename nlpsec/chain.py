@@ -59,7 +59,7 @@ import numpy as np
 from .bound import _REL, _Slots, _branch_and_bound
 from .scenario import Scenario
 
-__all__ = ["ChainRelaxation", "ChainState"]
+__all__ = ["ChainRelaxation", "ChainState", "design_lambda"]
 
 log = logging.getLogger(__name__)
 
@@ -369,6 +369,42 @@ class ChainRelaxation:
         self.slot = np.concatenate([self.slot, kslot])
         self.value = np.concatenate([self.value, kval])
         self._drop(np.isneginf(self.value))   # certified empty
+
+
+def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int = 2001,
+                  iters: int = 80) -> float:
+    """The multiplier λ [1/W] of (3a) at which the Lagrangian bound *at this trajectory*,
+    λ P_bar + (1/N) Σ_n g(q_n), is smallest (g as in the module docstring; the maximum
+    over P on a grid of ``points`` powers, a ternary search over [0, ``lam_hi``] of this
+    convex function of λ).
+
+    Why: at any λ the chain's bound is at least this value at every feasible trajectory,
+    the best one included, so a λ chosen for the per-slot relaxation (which lets the
+    slots sit at their sets' tips) can put the chain's floor far above the optimum
+    (paper geometry, T = 25 s, L = 400: λ = 2.60 from :func:`nlpsec.upper_bound` gives
+    0.1874 at the best design's trajectory, its AESR 0.1729; λ = 1.10 gives 0.1743). A
+    heuristic choice only: every λ >= 0 gives a valid bound.
+    """
+    from .model import dispersion_coefficients, rate_bracket
+
+    q = np.asarray(trajectory, dtype=float)
+    P = np.linspace(0.0, scenario.p_max, points)
+    d2 = [np.sum((q - np.asarray(w, float)) ** 2, axis=1) + scenario.H**2 for w in (scenario.bob, scenario.eve)]
+    g_b, g_e = (scenario.xi0 * P[None, :] / d[:, None] for d in d2)
+    R = np.nan_to_num(rate_bracket(g_b, g_e, *dispersion_coefficients(scenario)), nan=0.0)   # (N, points)
+
+    def dual(lam: float) -> float:
+        return lam * scenario.p_avg + float(np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0)))
+
+    a, b = 0.0, float(lam_hi)
+    for _ in range(iters):
+        m1, m2 = a + (b - a) / 3, b - (b - a) / 3
+        if dual(m1) <= dual(m2):
+            b = m2
+        else:
+            a = m1
+    lam = 0.5 * (a + b)
+    return 0.0 if dual(0.0) <= dual(lam) else lam
 
 
 def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int = 2) -> np.ndarray:

@@ -161,3 +161,31 @@ def test_a_chain_built_past_its_deadline_is_quick_and_valid():
     st = c.refine(0.0, target=0.0, time_limit=0.01)
     best = max(aesr(s, q, p) for q, p in random_designs(s, np.random.default_rng(5), 20))
     assert best > 0 and st.value >= best
+
+
+def test_design_lambda_minimises_the_lagrangian_at_the_trajectory():
+    # the chain's multiplier: at the best design's trajectory of the paper's T = 25 s,
+    # L = 400, the Lagrangian bound is smallest there, well below its value at the first
+    # bound's multiplier (2.60), and still above the design's AESR (weak duality)
+    from nlpsec.bound import _lambda_ceiling, _Slots
+    from nlpsec.chain import design_lambda
+    from nlpsec.model import rate_bracket, dispersion_coefficients
+
+    s = Scenario.paper(T=25, L=400)
+    sol = solve(s, backend="nlp", starts=4, workers=1)
+    hi = _lambda_ceiling(_Slots.of(s, 1e-6))
+    lam = design_lambda(s, sol.trajectory, lam_hi=hi)
+    assert 0 < lam < hi
+    q = np.asarray(sol.trajectory)
+    P = np.linspace(0, s.p_max, 4001)
+    d2 = [np.sum((q - np.asarray(w)) ** 2, axis=1) + s.H**2 for w in (s.bob, s.eve)]
+    R = rate_bracket(s.xi0 * P / d2[0][:, None], s.xi0 * P / d2[1][:, None], *dispersion_coefficients(s))
+
+    def lagrangian(l):
+        return (1 - s.eps_bob) * (l * s.p_avg + np.mean(np.maximum(np.max(R - l * P, axis=1), 0)))
+
+    at = lagrangian(lam)
+    assert at >= sol.aesr - 1e-9
+    for other in np.linspace(0, 3 * lam, 31):
+        assert at <= lagrangian(other) + 1e-6
+    assert lagrangian(2.6) > at + 0.01

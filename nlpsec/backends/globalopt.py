@@ -219,7 +219,8 @@ def solve(
         With ``upper_bound`` and ``certified_gap`` set, backend ``"global"``.
     """
     from .. import upper_bound                    # the package facade, imported late
-    from ..chain import ChainRelaxation
+    from ..bound import _lambda_ceiling, _Slots
+    from ..chain import ChainRelaxation, design_lambda
 
     if scheme_trajectory is not None or scheme != "jtpo":
         raise ValueError(f"backend 'global' certifies the joint problem only: scheme must be 'jtpo', got {scheme!r}")
@@ -340,8 +341,15 @@ def solve(
                 refine_from(*d, f"via slot {k}")
 
     chain_state = None
+    lam_chain = bound.lam
     if opts["chain"] and not closed() and time.perf_counter() < deadline and math.isfinite(ub):
-        chain = ChainRelaxation(scenario, bound.lam, feas_tol=bound.params.get("feas_tol", 1e-6),
+        # the chain's own multiplier: the one whose Lagrangian bound is smallest at the best
+        # design's trajectory (its floor there; the first bound's λ suits independent slots)
+        inc0, q0 = max(cands, key=lambda c: c[0])[:2]
+        if inc0 > 0:
+            lam_chain = design_lambda(scenario, q0, lam_hi=_lambda_ceiling(_Slots.of(scenario, feas_tol)))
+        log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam_chain, bound.lam)
+        chain = ChainRelaxation(scenario, lam_chain, feas_tol=bound.params.get("feas_tol", 1e-6),
                                 deadline=deadline - CHAIN_RESERVE * limit)
         seeded = None   # the chain path last given to Ipopt
         while not closed():
@@ -390,7 +398,7 @@ def solve(
         starts=tuple(nlp_sol.starts) if nlp_sol is not None else (),
         n_local_optima=nlp_sol.n_local_optima if nlp_sol is not None else None,
         best_hits=nlp_sol.best_hits if nlp_sol is not None else None,
-        info={"bound_status": bound.status, "first_bound": bound.value, "lam": bound.lam,
+        info={"bound_status": bound.status, "first_bound": bound.value, "lam": bound.lam, "chain_lam": lam_chain,
               "chain_rounds": chain_state.rounds if chain_state else 0,
               "chain_cells": chain_state.cells if chain_state else 0,
               "candidates": len(cands), "best_from": how},
