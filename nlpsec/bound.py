@@ -192,6 +192,9 @@ class _Slots:
     c_e: float
     step_relaxed: float      # longest move v_max dt, widened by feas_tol [m]
     scenario: Scenario
+    #: (cos θ, sin θ) when positions are in a frame rotated by θ (bob, eve and the discs'
+    #: centres then given in it; :mod:`nlpsec.chain`'s cells aligned with the motion)
+    frame: tuple[float, float] | None = None
 
     @classmethod
     def of(cls, scenario: Scenario, feas_tol: float) -> "_Slots":
@@ -220,6 +223,9 @@ class _Slots:
     def rate(self, x, y, p):
         """The bracket R(q, P) of eq. (4) at points (x, y) [m], P [W], by the exact model
         (used for the feasible values only, never for a bound)."""
+        if self.frame is not None:
+            c, sn = self.frame
+            x, y = c * x - sn * y, sn * x + c * y
         g_b, g_e = snr(self.scenario, np.stack([x, y], axis=-1), p)
         return rate_bracket(g_b, g_e, self.c_b, self.c_e)
 

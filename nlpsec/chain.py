@@ -42,12 +42,25 @@ compatible when their boxes are at most k v_max dt apart, k the number of moves 
 them: a relaxation (the idle slots' own sets are dropped), so still a valid bound, with
 the cells spent where the value is.
 
+Frames along the motion: a move between two cells of size h can be longer than
+v_max dt by about h, and the bound pays that slack in every move of a path that must
+turn (T = 25 s: the best chain's moves were 10.1-10.2 m for v_max dt = 10 m). Only the
+extent along the move costs to first order; across it a cell of width w adds w^2 / D
+(plus w times the sine of half the turn). So each slot's cells are boxes in a frame
+rotated to the best design's motion at that slot, and a cell is split across the axis
+that adds more slack. Boxes of two slots then lie in different frames; their distance is
+bounded below by the distance of their projections on either frame's axes (projection
+never lengthens a distance), which keeps every feasible move between compatible cells.
+Measured on the paper's T = 25 s, L = 400 at λ = 1.107: 2.16 % certified gap in 31 s
+against 3.24 % in 38 s with boxes in x, y.
+
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -118,16 +131,23 @@ class ChainRelaxation:
     deadline : float, optional
         A ``time.perf_counter()`` value by which the initial cells' branch and bounds stop
         (their values then looser, still valid).
+    along : array (N, 2) [m], optional
+        A trajectory (the best design's): each slot's cells are boxes in a frame whose
+        first axis follows its motion at that slot, split so that they are thin along the
+        motion and long across it (:meth:`_split`). Any frames give a valid bound; the
+        default is the identity (boxes in x, y, split in four).
     """
 
     def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = 1e-6,
                  cell_rtol: float = 1e-4, cell_atol: float = 1e-7, min_size: float = 0.02,
-                 max_boxes: int = 4_000_000, deadline: float | None = None) -> None:
+                 max_boxes: int = 4_000_000, deadline: float | None = None,
+                 along=None) -> None:
         if not (math.isfinite(lam) and lam >= 0):
             raise ValueError(f"lam must be a finite number >= 0 [1/W], got {lam!r}")
         self.scenario = scenario
         self.lam = float(lam)
         self.s = _Slots.of(scenario, feas_tol)
+        self._frames(along)
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
         self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.min_size = float(min_size)
@@ -144,8 +164,8 @@ class ChainRelaxation:
         self.best_value = math.inf      # smallest bound so far [bits/channel use]
         self.best_path: np.ndarray | None = None
         N = self.s.N
-        # per slot: cells as (x0, x1, y0, y1) rows and their values v
-        x_lo, x_hi, y_lo, y_hi = self.s.bounding_box()
+        # per slot: cells as (u0, u1, v0, v1) rows in the slot's frame and their values v
+        x_lo, x_hi, y_lo, y_hi = self._local_box()
         cells, slots = [], []
         t = np.linspace(0.0, 1.0, INITIAL_SPLITS + 1)
         for n in range(N):
@@ -157,7 +177,7 @@ class ChainRelaxation:
                     cells.append((tx[i], tx[i + 1], ty[j], ty[j + 1]))
                     slots.append(n)
         self.slot = np.asarray(slots, dtype=int)
-        self.cells = _shrink_to_set(self.s, self.slot, np.asarray(cells, dtype=float))
+        self.cells = _shrink_to_set(self.s, self.slot, np.asarray(cells, dtype=float), centres=self.centres)
         self.value = self._values(self.slot, self.cells)
         self._drop(np.isneginf(self.value))   # certified empty
         # slots with no cell above IDLE_VALUE leave the chain: each adds at most its
@@ -172,19 +192,85 @@ class ChainRelaxation:
         self._drop(idle[self.slot])
 
     # ---- pieces --------------------------------------------------------------
+    def _frames(self, along) -> None:
+        """Each slot's frame: its first axis along the motion of the trajectory ``along``
+        at that slot (central difference), so that cells can be thin along the motion and
+        long across it (see :meth:`_split`); the identity without ``along``."""
+        s = self.s
+        N = s.N
+        theta = np.zeros(N)
+        self.turn = np.ones(N)            # sin of half the turn at each slot (1: unknown)
+        if along is not None:
+            q = np.asarray(along, dtype=float).reshape(N, 2)
+            d = np.zeros((N, 2))
+            if N > 1:
+                d[1:-1] = q[2:] - q[:-2]
+                d[0], d[-1] = q[1] - q[0], q[-1] - q[-2]
+            ok = np.hypot(d[:, 0], d[:, 1]) > 1e-9 * max(s.step_relaxed, 1e-300)
+            theta[ok] = np.arctan2(d[ok, 1], d[ok, 0])
+            for n in range(1, N):   # a hover keeps the last direction
+                if not ok[n]:
+                    theta[n] = theta[n - 1]
+            m = np.diff(q, axis=0)
+            a = np.arctan2(m[:, 1], m[:, 0])
+            moving = np.hypot(m[:, 0], m[:, 1]) > 1e-6 * s.step_relaxed
+            half = np.abs(np.angle(np.exp(1j * (a[1:] - a[:-1])))) / 2
+            self.turn[1:-1] = np.where(moving[1:] & moving[:-1], np.sin(half), 1.0)
+        self.rotated = along is not None and bool(np.any(theta != 0))
+        self.cos, self.sin = np.cos(theta), np.sin(theta)
+        if not self.rotated:
+            self.cos, self.sin = np.ones(N), np.zeros(N)
+        # the discs' centres, Bob and Eve in each slot's frame
+        self.centres = [self._to_local(c) for c, _ in s.discs]
+        self._local = {}
+
+    def _to_local(self, point) -> tuple[np.ndarray, np.ndarray]:
+        x, y = float(point[0]), float(point[1])
+        return self.cos * x + self.sin * y, -self.sin * x + self.cos * y
+
+    def _to_global(self, slot, u, v) -> tuple[np.ndarray, np.ndarray]:
+        c, sn = self.cos[slot], self.sin[slot]
+        return c * u - sn * v, sn * u + c * v
+
+    def _local_box(self) -> tuple[np.ndarray, ...]:
+        """(u_lo, u_hi, v_lo, v_hi) per slot: the bounding box of S_n in its frame."""
+        r = [rr for _, rr in self.s.discs]
+        return (np.max([cu - rr for (cu, _), rr in zip(self.centres, r)], axis=0),
+                np.min([cu + rr for (cu, _), rr in zip(self.centres, r)], axis=0),
+                np.max([cv - rr for (_, cv), rr in zip(self.centres, r)], axis=0),
+                np.min([cv + rr for (_, cv), rr in zip(self.centres, r)], axis=0))
+
+    def _slots_in_frame(self, n: int) -> _Slots:
+        """The per-slot relaxation with positions in slot n's frame (distances, and so
+        every bound, are those of the original positions)."""
+        if n not in self._local:
+            s = self.s
+            loc = lambda p: np.array([a[n] for a in self._to_local(p)])   # noqa: E731
+            self._local[n] = dataclasses.replace(
+                s, bob=loc(s.bob), eve=loc(s.eve),
+                discs=tuple((np.array([cu[n], cv[n]]), r) for (cu, cv), (_, r) in zip(self.centres, s.discs)),
+                frame=(float(self.cos[n]), float(self.sin[n])))
+        return self._local[n]
+
     def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:
         """v_n(C) >= max of g over C ∩ S_n for each (slot, cell); -inf if C ∩ S_n is empty;
         +inf if a non-finite number appeared (never pruned, never trusted)."""
         out = np.empty(slot.size)
-        for a in range(0, slot.size, chunk):
-            sl, c = slot[a:a + chunk], cells[a:a + chunk]
-            piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
-            bb = _branch_and_bound(self.s, self.lam, sl, rtol=self.rtol_now, atol=self.cell_atol,
-                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
-                                   deadline=self.deadline)
-            self.boxes += bb["boxes"]
-            v = bb["upper"]
-            out[a:a + chunk] = np.where(np.isnan(v), np.inf, v)
+        if self.rotated:
+            groups = [(self._slots_in_frame(int(n)), np.flatnonzero(slot == n)) for n in np.unique(slot)]
+        else:
+            groups = [(self.s, np.arange(slot.size))]
+        for s, idx in groups:
+            for a in range(0, idx.size, chunk):
+                k = idx[a:a + chunk]
+                sl, c = slot[k], cells[k]
+                piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
+                bb = _branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.cell_atol,
+                                       max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
+                                       deadline=self.deadline)
+                self.boxes += bb["boxes"]
+                v = bb["upper"]
+                out[k] = np.where(np.isnan(v), np.inf, v)
         return out
 
     def _drop(self, mask: np.ndarray) -> None:
@@ -214,14 +300,16 @@ class ChainRelaxation:
         arg = np.full(self.slot.size, -1)
         for n, m in pairwise(act):
             a0, b0, b1 = starts[n], starts[m], starts[m + 1]
-            prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m))
+            prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m),
+                                        frames=self._pair_frames(n, m))
             F[b0:b1] = self.value[b0:b1] + prev
             arg[b0:b1] = np.where(src >= 0, a0 + src, -1)
         Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
         for k in range(act.size - 2, -1, -1):
             n, m = act[k], act[k + 1]
             a0, a1, b0 = starts[n], starts[n + 1], starts[m]
-            nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m))
+            nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m),
+                                     frames=self._pair_frames(m, n))
             Bk[a0:a1] = self.value[a0:a1] + nxt
         last_slot = slice(starts[last], starts[last + 1])
         total = float(np.max(F[last_slot], initial=-np.inf))
@@ -232,16 +320,23 @@ class ChainRelaxation:
             for _ in range(act.size - 1):
                 k = arg[k]
                 idx.append(k)
-            c = self.cells[idx[::-1]]
+            idx = np.asarray(idx[::-1])
+            c = self.cells[idx]
+            gx, gy = self._to_global(self.slot[idx], 0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3]))
             # the idle slots' points: straight between their neighbours (and the ends)
             at = np.r_[0, act, N - 1]
-            pts = np.vstack([self.scenario.q_start, np.column_stack(
-                [0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])]), self.scenario.q_end])
+            pts = np.vstack([self.scenario.q_start, np.column_stack([gx, gy]), self.scenario.q_end])
             n = np.arange(N)
             path = np.column_stack([np.interp(n, at, pts[:, 0]), np.interp(n, at, pts[:, 1])])
         through = F + Bk - self.value + self.idle_sum
         through = np.where(np.isfinite(self.value), through, np.where(self.value > 0, np.inf, -np.inf))
         return total + self.idle_sum, through, path
+
+    def _pair_frames(self, n: int, m: int):
+        """(cos, sin) of slots n and m (the boxes' frames), or None when both are the identity."""
+        if not self.rotated:
+            return None
+        return (self.cos[n], self.sin[n]), (self.cos[m], self.sin[m])
 
     def _to_aesr(self, total_sum: float) -> float:
         """(1 - eps_b) [λ P_bar + total / N], rounded outward (sum units -> AESR)."""
@@ -355,15 +450,37 @@ class ChainRelaxation:
                           wall_time=time.perf_counter() - t0, reason=reason)
 
     def _split(self, mask: np.ndarray) -> None:
+        """Split each masked cell in four, or, in frames along the motion, in two across
+        the axis that adds more to a move's slack: a move between cells can be longer
+        than v_max dt by about the cells' extent h_u along the motion, and by h_v² / D
+        (D = v_max dt) plus h_v sin(half the turn) for the extent h_v across it; cells
+        thin along and long across need far fewer cells for the same slack where the
+        path runs straight."""
         c, sl, parent = self.cells[mask], self.slot[mask], self.value[mask]
         xm, ym = 0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])
+        hu, hv = c[:, 1] - c[:, 0], c[:, 3] - c[:, 2]
+        if self.rotated:
+            slack_v = hv * hv / self.s.step_relaxed + hv * self.turn[sl]
+            only_u = (hu > 2 * slack_v) & (hu > self.min_size)
+            only_v = ~only_u & (slack_v > 2 * hu) & (hv > self.min_size)
+        else:
+            only_u = only_v = np.zeros(sl.size, dtype=bool)
+        four = ~(only_u | only_v)
+        q4, qu, qv = c[four], c[only_u], c[only_v]
         kids = np.concatenate([
-            np.column_stack([c[:, 0], xm, c[:, 2], ym]), np.column_stack([xm, c[:, 1], c[:, 2], ym]),
-            np.column_stack([c[:, 0], xm, ym, c[:, 3]]), np.column_stack([xm, c[:, 1], ym, c[:, 3]]),
+            np.column_stack([q4[:, 0], xm[four], q4[:, 2], ym[four]]),
+            np.column_stack([xm[four], q4[:, 1], q4[:, 2], ym[four]]),
+            np.column_stack([q4[:, 0], xm[four], ym[four], q4[:, 3]]),
+            np.column_stack([xm[four], q4[:, 1], ym[four], q4[:, 3]]),
+            np.column_stack([qu[:, 0], xm[only_u], qu[:, 2], qu[:, 3]]),
+            np.column_stack([xm[only_u], qu[:, 1], qu[:, 2], qu[:, 3]]),
+            np.column_stack([qv[:, 0], qv[:, 1], qv[:, 2], ym[only_v]]),
+            np.column_stack([qv[:, 0], qv[:, 1], ym[only_v], qv[:, 3]]),
         ])
-        kslot = np.tile(sl, 4)
-        kids = _shrink_to_set(self.s, kslot, kids)
-        kval = np.minimum(self._values(kslot, kids), np.tile(parent, 4))   # a child is inside its parent
+        kslot = np.concatenate([np.tile(sl[four], 4), np.tile(sl[only_u], 2), np.tile(sl[only_v], 2)])
+        kpar = np.concatenate([np.tile(parent[four], 4), np.tile(parent[only_u], 2), np.tile(parent[only_v], 2)])
+        kids = _shrink_to_set(self.s, kslot, kids, centres=self.centres)
+        kval = np.minimum(self._values(kslot, kids), kpar)   # a child is inside its parent
         self._drop(mask)
         self.cells = np.concatenate([self.cells, kids])
         self.slot = np.concatenate([self.slot, kslot])
@@ -407,7 +524,8 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
     return 0.0 if dual(0.0) <= dual(lam) else lam
 
 
-def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int = 2) -> np.ndarray:
+def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int = 2,
+                   centres=None) -> np.ndarray:
     """Each cell (rows x0, x1, y0, y1 [m]) shrunk to a box that still contains its part
     of S_n (slot n = ``slot``): within the rows y0..y1 a disc of centre c and radius r
     spans |x - c_x| <= sqrt(r² - dy²), dy the rows' distance to c_y, and the same with x
@@ -416,10 +534,15 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
     boxes) no longer counts the part of a boundary cell that lies outside the set, which
     is where the tips of the sets, the turn, are. A cell whose part is empty comes back
     degenerate (zero width), and the branch and bound of its value certifies it empty.
+    ``centres``: the discs' centres per slot in the cells' frames, [(cu (N,), cv (N,)), ...]
+    (default: the discs' own, the identity frame).
     """
     x0, x1, y0, y1 = (cells[:, k].copy() for k in range(4))
+    if centres is None:
+        centres = [(np.full(s.N, c[0]), np.full(s.N, c[1])) for c, _ in s.discs]
     for _ in range(sweeps):
-        for c, r in s.discs:
+        for (cu, cv), (_, r) in zip(centres, s.discs):
+            c = (cu[slot], cv[slot])
             rr = r[slot] * (1 + 1e-9) + 1e-9      # outward: the cut never takes a set point
             for lo_a, hi_a, lo_b, hi_b, ca, cb in ((x0, x1, y0, y1, c[0], c[1]), (y0, y1, x0, x1, c[1], c[0])):
                 db = np.maximum(np.maximum(lo_b - cb, cb - hi_b), 0.0)
@@ -431,34 +554,88 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
 
 
 def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
-                    work: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
+                    work: int = 2_000_000, frames=None) -> tuple[np.ndarray, np.ndarray]:
     """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
-    at most sqrt(reach2) from it (-inf if none) and that i (-1 if none).
+    at most sqrt(reach2) from it (-inf if none) and that i (-1 if none). The reach is
+    widened by 1e-6 of the boxes' scale (see below): never a compatible pair less.
 
     The same maximum as over every compatible pair, without listing the pairs: the A
     boxes are tried in decreasing order of FA, a block at a time, and a B box is done at
     its first compatible one. Pairs are listed only for the B boxes not done yet, so the
     cost is about |B| x (the rank of its best A box), far below |A| x |B| where the best
     cells are central (short flights: 34k cells, 14 s per DP with all pairs).
+
+    ``frames`` = ((cos, sin) of A's frame, (cos, sin) of B's): the boxes are in frames
+    rotated by those angles. The distance between two boxes is then bounded below by
+    the distance of their projections on either frame's axes (projection shortens every
+    distance), the larger of the two; in one frame that is the exact distance.
     """
     best = np.full(B.shape[0], -np.inf)
     src = np.full(B.shape[0], -1)
     order = np.argsort(-FA, kind="stable")
     order = order[FA[order] > -np.inf]          # -inf cannot be a maximum
+    # per box: centre and half extents on each frame's axes (rows: A, B; in A's frame, in B's)
+    # in float32 (half the memory traffic of the pair arrays), coordinates centred on B's
+    # boxes; the reach is widened by far more than float32's rounding of any term, so a
+    # compatible pair is never rejected (the widening: 1e-6 of the geometry's scale)
+    views = []
+    scale = math.sqrt(reach2)
+    for a, b in _frame_views(A, B, frames):
+        ou, ov = (float(np.mean(b[0])), float(np.mean(b[1]))) if B.shape[0] else (0.0, 0.0)
+        a = (a[0] - ou, a[1] - ov, a[2], a[3])
+        b = (b[0] - ou, b[1] - ov, b[2], b[3])
+        scale = max(scale, *(float(np.max(np.abs(x), initial=0.0)) for x in (*a, *b)))
+        views.append((tuple(x.astype(np.float32) for x in a), tuple(x.astype(np.float32) for x in b)))
+    limit = np.float32((math.sqrt(reach2) * (1 + 1e3 * _REL) + 1e-6 * scale) ** 2)
     todo = np.arange(B.shape[0])
     k = 0
     while todo.size and k < order.size:
         blk = order[k:k + max(16, work // todo.size)]
         k += blk.size
-        Bt, Ab = B[todo], A[blk]
-        dx = np.maximum(np.maximum(Ab[None, :, 0] - Bt[:, None, 1], Bt[:, None, 0] - Ab[None, :, 1]), 0.0)
-        dy = np.maximum(np.maximum(Ab[None, :, 2] - Bt[:, None, 3], Bt[:, None, 2] - Ab[None, :, 3]), 0.0)
-        ok = (dx * dx + dy * dy) * (1 - _REL) <= reach2
+        ok = None
+        for (ua, va, hua, hva), (ub, vb, hub, hvb) in views:
+            gu = np.abs(ua[None, blk] - ub[todo, None])
+            gu -= hua[None, blk]
+            gu -= hub[todo, None]
+            np.maximum(gu, 0, out=gu)
+            gv = np.abs(va[None, blk] - vb[todo, None])
+            gv -= hva[None, blk]
+            gv -= hvb[todo, None]
+            np.maximum(gv, 0, out=gv)
+            gu *= gu
+            gv *= gv
+            gu += gv
+            e = gu <= limit
+            ok = e if ok is None else (ok & e)
         hit = ok.any(axis=1)
         first = blk[np.argmax(ok, axis=1)]       # the first compatible box in FA order
         best[todo[hit]], src[todo[hit]] = FA[first[hit]], first[hit]
         todo = todo[~hit]
     return best, src
+
+
+def _frame_views(A: np.ndarray, B: np.ndarray, frames):
+    """[(A's boxes, B's boxes) as (u, v, half u, half v) in one frame, ...]: A's frame and
+    B's (one view when they are the same). Half extents are rounded outward."""
+    def own(C):
+        return (0.5 * (C[:, 0] + C[:, 1]), 0.5 * (C[:, 2] + C[:, 3]),
+                0.5 * (C[:, 1] - C[:, 0]) * (1 + 4 * _REL), 0.5 * (C[:, 3] - C[:, 2]) * (1 + 4 * _REL))
+
+    a, b = own(A), own(B)
+    if frames is None or (frames[0][0] == frames[1][0] and frames[0][1] == frames[1][1]):
+        return [(a, b)]
+    (ca, sa), (cb, sb) = frames
+
+    def into(box, c_from, s_from, c_to, s_to):
+        u, v, hu, hv = box
+        x, y = c_from * u - s_from * v, s_from * u + c_from * v        # to global
+        cd = abs(c_from * c_to + s_from * s_to)                         # |cos δ|
+        sd = abs(s_from * c_to - c_from * s_to)                         # |sin δ|
+        pad = 1e-9 * (1.0 + np.abs(x) + np.abs(y))                      # the rotation's rounding
+        return (c_to * x + s_to * y, -s_to * x + c_to * y,
+                (hu * cd + hv * sd) * (1 + 4 * _REL) + pad, (hu * sd + hv * cd) * (1 + 4 * _REL) + pad)
+
+    return [(a, into(b, cb, sb, ca, sa)), (into(a, ca, sa, cb, sb), b)]
 
 
 #: Seconds the chain runs before :func:`_stalled` may stop it. On issue 10's turning

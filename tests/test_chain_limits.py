@@ -189,3 +189,73 @@ def test_design_lambda_minimises_the_lagrangian_at_the_trajectory():
     for other in np.linspace(0, 3 * lam, 31):
         assert at <= lagrangian(other) + 1e-6
     assert lagrangian(2.6) > at + 0.01
+
+
+# ---- cells in frames along the motion (soundness) ---------------------------------
+
+def _rotated(box, c, s):
+    """Points (k, 2) spread over a box (u0, u1, v0, v1) of a frame (cos c, sin s), corners included."""
+    t = np.linspace(0, 1, 7)
+    u, v = np.meshgrid(box[0] + t * (box[1] - box[0]), box[2] + t * (box[3] - box[2]))
+    u, v = u.ravel(), v.ravel()
+    return np.column_stack([c * u - s * v, s * u + c * v])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_boxes_in_two_frames_are_compatible_whenever_two_of_their_points_are(seed):
+    from nlpsec.chain import _max_compatible
+
+    rng = np.random.default_rng(seed)
+    ta, tb = rng.uniform(-np.pi, np.pi, 2)
+    fa, fb = (np.cos(ta), np.sin(ta)), (np.cos(tb), np.sin(tb))
+
+    def boxes(k):
+        u, v = rng.uniform(-30, 30, k), rng.uniform(-30, 30, k)
+        return np.column_stack([u, u + rng.exponential(2.0, k), v, v + rng.exponential(2.0, k)])
+
+    A, B = boxes(150), boxes(120)
+    B[:10, :2] += 200.0          # out of reach of every A box
+    FA = rng.normal(size=150)
+    reach2 = 8.0**2
+    best, _ = _max_compatible(A, FA, B, reach2, work=3000, frames=(fa, fb))
+    pa = [_rotated(a, *fa) for a in A]
+    near = 0
+    for j, b in enumerate(B):
+        pb = _rotated(b, *fb)
+        for i, a in enumerate(A):
+            d2 = np.min(np.sum((pa[i][:, None, :] - pb[None, :, :]) ** 2, axis=2))
+            if d2 <= reach2:          # two points within reach: the pair must count
+                near += 1
+                assert best[j] >= FA[i]
+    assert near > 0 and np.any(best == -np.inf)
+    # one frame for both: the exact box distance, as without frames
+    same, _ = _max_compatible(A, FA, B, reach2, frames=(fa, fa))
+    plain, _ = _max_compatible(A, FA, B, reach2)
+    assert np.array_equal(same, plain)
+
+
+def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
+    from nlpsec.chain import ChainRelaxation
+
+    s = Scenario.paper(T=25.0)
+    rng = np.random.default_rng(11)
+    designs = list(random_designs(s, rng, 30))
+    along = designs[0][0]                        # any trajectory orients the frames
+    b = upper_bound(s, pivot_evals=0)
+    c = ChainRelaxation(s, b.lam, along=along)
+    assert c.rotated
+    st = c.refine(0.0, target=0.0, time_limit=3.0)   # no pruning: every cell stays
+    # every point of every design lies in a cell of its slot (in that slot's frame)
+    for q, _ in designs[:10]:
+        for n in c.active:
+            u = c.cos[n] * q[n, 0] + c.sin[n] * q[n, 1]
+            v = -c.sin[n] * q[n, 0] + c.cos[n] * q[n, 1]
+            cells = c.cells[c.slot == n]
+            tol = 1e-9 * (1 + abs(u) + abs(v))
+            inside = ((cells[:, 0] - tol <= u) & (u <= cells[:, 1] + tol)
+                      & (cells[:, 2] - tol <= v) & (v <= cells[:, 3] + tol))
+            assert inside.any(), (n, q[n])
+    best = max(aesr(s, q, p) for q, p in designs)
+    ref = solve(s, backend="nlp", starts=2, workers=1)
+    assert st.value >= max(best, ref.aesr) and math.isfinite(st.value)
+    assert st.rounds >= 2

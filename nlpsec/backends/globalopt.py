@@ -349,8 +349,9 @@ def solve(
         if inc0 > 0:
             lam_chain = design_lambda(scenario, q0, lam_hi=_lambda_ceiling(_Slots.of(scenario, feas_tol)))
         log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam_chain, bound.lam)
+        # cells in frames along that trajectory's motion (thin along it, long across)
         chain = ChainRelaxation(scenario, lam_chain, feas_tol=bound.params.get("feas_tol", 1e-6),
-                                deadline=deadline - CHAIN_RESERVE * limit)
+                                deadline=deadline - CHAIN_RESERVE * limit, along=q0 if inc0 > 0 else None)
         seeded = None   # the chain path last given to Ipopt
         while not closed():
             inc = max(best_value(), 0.0)
