@@ -89,6 +89,9 @@ IDLE_VALUE = 1e-9
 #: At most this many cells are split per round, so that a round (and the time limit's
 #: granularity) stays short.
 MAX_SPLITS_PER_ROUND = 8000
+#: In frames along the motion, a cell is split across one axis only when that axis's
+#: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
+SPLIT_RATIO = 2.0
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
 MAX_CELLS = 150_000
 
@@ -461,8 +464,8 @@ class ChainRelaxation:
         hu, hv = c[:, 1] - c[:, 0], c[:, 3] - c[:, 2]
         if self.rotated:
             slack_v = hv * hv / self.s.step_relaxed + hv * self.turn[sl]
-            only_u = (hu > 2 * slack_v) & (hu > self.min_size)
-            only_v = ~only_u & (slack_v > 2 * hu) & (hv > self.min_size)
+            only_u = (hu > SPLIT_RATIO * slack_v) & (hu > self.min_size)
+            only_v = ~only_u & (slack_v > SPLIT_RATIO * hu) & (hv > self.min_size)
         else:
             only_u = only_v = np.zeros(sl.size, dtype=bool)
         four = ~(only_u | only_v)
@@ -554,7 +557,7 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
 
 
 def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
-                    work: int = 2_000_000, frames=None) -> tuple[np.ndarray, np.ndarray]:
+                    work: int = 750_000, frames=None) -> tuple[np.ndarray, np.ndarray]:
     """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
     at most sqrt(reach2) from it (-inf if none) and that i (-1 if none). The reach is
     widened by 1e-6 of the boxes' scale (see below): never a compatible pair less.
@@ -592,6 +595,17 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     while todo.size and k < order.size:
         blk = order[k:k + max(16, work // todo.size)]
         k += blk.size
+        # the B boxes out of reach of the block's bounding box skip the block (the best A
+        # boxes lie close together, so most B boxes skip most blocks)
+        (ua, va, hua, hva), (ub, vb, hub, hvb) = views[0]
+        gu = np.maximum(np.maximum(np.min(ua[blk] - hua[blk]) - (ub[todo] + hub[todo]),
+                                   (ub[todo] - hub[todo]) - np.max(ua[blk] + hua[blk])), 0)
+        gv = np.maximum(np.maximum(np.min(va[blk] - hva[blk]) - (vb[todo] + hvb[todo]),
+                                   (vb[todo] - hvb[todo]) - np.max(va[blk] + hva[blk])), 0)
+        near = gu * gu + gv * gv <= limit
+        if not np.any(near):
+            continue
+        rest, todo = todo[~near], todo[near]
         ok = None
         for (ua, va, hua, hva), (ub, vb, hub, hvb) in views:
             gu = np.abs(ua[None, blk] - ub[todo, None])
@@ -610,7 +624,7 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
         hit = ok.any(axis=1)
         first = blk[np.argmax(ok, axis=1)]       # the first compatible box in FA order
         best[todo[hit]], src[todo[hit]] = FA[first[hit]], first[hit]
-        todo = todo[~hit]
+        todo = np.concatenate([rest, todo[~hit]])
     return best, src
 
 
