@@ -93,7 +93,7 @@ MAX_SPLITS_PER_ROUND = 8000
 #: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
 SPLIT_RATIO = 2.0
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
-MAX_CELLS = 150_000
+MAX_CELLS = 400_000
 
 
 @dataclass(frozen=True)
