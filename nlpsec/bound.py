@@ -353,7 +353,7 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
                       max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q,
-                      deadline: float | None = None):
+                      deadline: float | None = None, max_examined: int | None = None):
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
     (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
     by0, by1, rho) arrays, group g also requires q within rho[g] of the box
@@ -363,7 +363,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     the point of the lower value (``arg_x``, ``arg_y``, ``arg_p``), plus ``boxes``
     examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
     valid). A group whose set is empty gets ``upper = -inf``. ``deadline`` (a
-    ``time.perf_counter()`` value) stops the search like ``max_boxes`` does.
+    ``time.perf_counter()`` value) and ``max_examined`` (boxes examined in all) stop the
+    search like ``max_boxes`` does.
     """
     grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot, splits_q)
     lower = np.full(g_slot.size, -np.inf)
@@ -409,7 +410,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         ub = ub[live]
         if grp.size == 0:
             break
-        if 2 * grp.size > max_boxes or (deadline is not None and time.perf_counter() > deadline):
+        if (2 * grp.size > max_boxes or (deadline is not None and time.perf_counter() > deadline)
+                or (max_examined is not None and examined > max_examined)):
             closed = False
             np.maximum.at(upper, grp, ub)
             grp = grp[:0]

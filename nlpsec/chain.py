@@ -92,6 +92,10 @@ MAX_SPLITS_PER_ROUND = 8000
 #: In frames along the motion, a cell is split across one axis only when that axis's
 #: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
 SPLIT_RATIO = 2.0
+#: Boxes the branch and bound of a batch of new cells examines, per cell, at most: a
+#: cell whose value is still open then keeps its open boxes' bounds (valid, looser) and
+#: is split if it matters (large cells far from Bob cost thousands of boxes each).
+BOXES_PER_CELL: int | None = 2000
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
 MAX_CELLS = 400_000
 
@@ -270,7 +274,8 @@ class ChainRelaxation:
                 piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
                 bb = _branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.cell_atol,
                                        max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
-                                       deadline=self.deadline)
+                                       deadline=self.deadline,
+                                       max_examined=None if BOXES_PER_CELL is None else BOXES_PER_CELL * k.size)
                 self.boxes += bb["boxes"]
                 v = bb["upper"]
                 out[k] = np.where(np.isnan(v), np.inf, v)
