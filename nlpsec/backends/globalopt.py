@@ -52,8 +52,9 @@ log = logging.getLogger(__name__)
 BOUND_SHARE = 0.5
 SEARCH_SHARE = 0.8
 #: Fraction of ``time_limit`` kept back from the chain relaxation: its last round runs
-#: past its own limit (0.6 s at 55k cells on issue 10's T = 67 s geometry).
-CHAIN_RESERVE = 0.03
+#: past its own limit (0.6 s at 55k cells on issue 10's T = 67 s geometry; with 3 % one
+#: of 50 random geometries ended at 60.58 s of 60).
+CHAIN_RESERVE = 0.05
 #: The chain runs in calls of this fraction of ``time_limit`` (at least 6 of its last
 #: DPs: a call starts with one and must leave room for splits and the next), each followed
 #: by an Ipopt start from its best path when that path is new.
