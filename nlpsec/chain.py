@@ -64,12 +64,12 @@ import dataclasses
 import logging
 import math
 import time
-from itertools import pairwise
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
-from .bound import _REL, _Slots, _branch_and_bound
+from .bound import _REL, _branch_and_bound, _Slots
 from .scenario import Scenario
 
 __all__ = ["ChainRelaxation", "ChainState", "design_lambda"]
@@ -252,7 +252,7 @@ class ChainRelaxation:
         every bound, are those of the original positions)."""
         if n not in self._local:
             s = self.s
-            loc = lambda p: np.array([a[n] for a in self._to_local(p)])   # noqa: E731
+            loc = lambda p: np.array([a[n] for a in self._to_local(p)])
             self._local[n] = dataclasses.replace(
                 s, bob=loc(s.bob), eve=loc(s.eve),
                 discs=tuple((np.array([cu[n], cv[n]]), r) for (cu, cv), (_, r) in zip(self.centres, s.discs)),

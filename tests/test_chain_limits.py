@@ -8,11 +8,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import REFERENCE, assert_valid_solution, random_designs
 
 from nlpsec import Scenario, aesr, solve, upper_bound
 from nlpsec.chain import _stalled
-
-from conftest import REFERENCE, assert_valid_solution, random_designs
 
 
 def test_a_cut_bound_is_valid_and_says_so(paper42):
@@ -169,7 +168,7 @@ def test_design_lambda_minimises_the_lagrangian_at_the_trajectory():
     # bound's multiplier (2.60), and still above the design's AESR (weak duality)
     from nlpsec.bound import _lambda_ceiling, _Slots
     from nlpsec.chain import design_lambda
-    from nlpsec.model import rate_bracket, dispersion_coefficients
+    from nlpsec.model import dispersion_coefficients, rate_bracket
 
     s = Scenario.paper(T=25, L=400)
     sol = solve(s, backend="nlp", starts=4, workers=1)

@@ -147,7 +147,7 @@ def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
     """The point nearest ``path`` on the segment to the feasible trajectory ``anchor``
     that passes the mobility check: (1 - θ) path + θ anchor with the smallest θ found by
     bisection (θ = 1 is feasible). Positions only; None if even θ = 1 fails."""
-    ok = lambda q: check_feasible(scenario, q, np.zeros(scenario.N)).ok  # noqa: E731
+    ok = lambda q: check_feasible(scenario, q, np.zeros(scenario.N)).ok
     path = np.array(path, dtype=float)
     path[0], path[-1] = scenario.q_start, scenario.q_end
     if ok(path):
@@ -219,7 +219,7 @@ def solve(
     Solution
         With ``upper_bound`` and ``certified_gap`` set, backend ``"global"``.
     """
-    from .. import upper_bound                    # the package facade, imported late
+    from .. import upper_bound  # the package facade, imported late
     from ..bound import _lambda_ceiling, _Slots
     from ..chain import ChainRelaxation, design_lambda
 
