@@ -19,9 +19,11 @@ The method is branch and bound on our own relaxation, with the NLP as its primal
    check, and the best is kept, so the result is never below any point it saw or
    ``init``.
 3. **Chain relaxation** (:class:`nlpsec.chain.ChainRelaxation`) while the gap is open and
-   time is left: dynamic programming over cells of the slots' reachable sets, at the
-   bound's multiplier λ, pruned by the incumbent and refined where the best chains go.
-   Its best chain seeds another Ipopt start.
+   time is left: dynamic programming over cells of the slots' reachable sets, pruned by
+   the incumbent and refined where the best chains go. It runs at its own multiplier λ,
+   the one whose Lagrangian bound is smallest at the best design's trajectory
+   (:func:`nlpsec.chain.design_lambda`), with each slot's cells in a frame along that
+   trajectory's motion. Its best chain seeds another Ipopt start.
 
 The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol), else
 ``max_iter`` with the best design and bound found; ``certified_gap`` is
