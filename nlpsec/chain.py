@@ -51,8 +51,8 @@ rotated to the best design's motion at that slot, and a cell is split across the
 that adds more slack. Boxes of two slots then lie in different frames; their distance is
 bounded below by the distance of their projections on either frame's axes (projection
 never lengthens a distance), which keeps every feasible move between compatible cells.
-Measured on the paper's T = 25 s, L = 400 at λ = 1.107: 2.16 % certified gap in 31 s
-against 3.24 % in 38 s with boxes in x, y.
+Measured on the paper's T = 25 s, L = 400 at λ = 1.107 (the chain alone, commit
+b62f22f): 2.16 % certified gap in 31 s against 3.24 % in 38 s with boxes in x, y.
 
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
