@@ -288,9 +288,14 @@ def _misses_discs(s: _Slots, slot, x0, x1, y0, y1, pivot=None) -> np.ndarray:
     or, with ``pivot`` = (bx0, bx1, by0, by1, rho) per box, is farther than rho from the
     pivot box."""
     miss = np.zeros(np.shape(x0), dtype=bool)
+    # an absolute pad for the rounding of the coordinates themselves: the end slots' discs
+    # have radii of feas_tol * v_max dt (5e-7 m at dt = 0.05 s), far below 1e-11 of a
+    # coordinate of 1e4 m
+    big = np.maximum(np.maximum(np.abs(x0), np.abs(x1)), np.maximum(np.abs(y0), np.abs(y1)))
     for c, r in s.discs:
         d2, _ = _dist2_range(x0, x1, y0, y1, c)
-        miss |= d2 * (1 - _REL) > r[slot] ** 2
+        pad = 1e-13 * (1.0 + big + abs(float(c[0])) + abs(float(c[1])))
+        miss |= d2 * (1 - _REL) > (r[slot] + pad) ** 2
     if pivot is not None:
         bx0, bx1, by0, by1, rho = pivot
         miss |= _box_dist2(x0, x1, y0, y1, bx0, bx1, by0, by1) * (1 - _REL) > rho**2

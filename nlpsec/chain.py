@@ -565,7 +565,7 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
                     work: int = 750_000, frames=None) -> tuple[np.ndarray, np.ndarray]:
     """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
     at most sqrt(reach2) from it (-inf if none) and that i (-1 if none). The reach is
-    widened by 1e-6 of the boxes' scale (see below): never a compatible pair less.
+    widened by 4e-6 of the boxes' scale (see below): never a compatible pair less.
 
     The same maximum as over every compatible pair, without listing the pairs: the A
     boxes are tried in decreasing order of FA, a block at a time, and a B box is done at
@@ -585,7 +585,8 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     # per box: centre and half extents on each frame's axes (rows: A, B; in A's frame, in B's)
     # in float32 (half the memory traffic of the pair arrays), coordinates centred on B's
     # boxes; the reach is widened by far more than float32's rounding of any term, so a
-    # compatible pair is never rejected (the widening: 1e-6 of the geometry's scale)
+    # compatible pair is never rejected (the widening: 4e-6 of the geometry's scale; the
+    # rounding of a gap is at most about 8.5e-7 of it: four conversions, three subtractions)
     views = []
     scale = math.sqrt(reach2)
     for a, b in _frame_views(A, B, frames):
@@ -594,7 +595,7 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
         b = (b[0] - ou, b[1] - ov, b[2], b[3])
         scale = max(scale, *(float(np.max(np.abs(x), initial=0.0)) for x in (*a, *b)))
         views.append((tuple(x.astype(np.float32) for x in a), tuple(x.astype(np.float32) for x in b)))
-    limit = np.float32((math.sqrt(reach2) * (1 + 1e3 * _REL) + 1e-6 * scale) ** 2)
+    limit = np.float32((math.sqrt(reach2) * (1 + 1e3 * _REL) + 4e-6 * scale) ** 2)
     todo = np.arange(B.shape[0])
     k = 0
     while todo.size and k < order.size:
