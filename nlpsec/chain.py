@@ -510,12 +510,10 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
     0.1874 at the best design's trajectory, its AESR 0.1729; λ = 1.10 gives 0.1743). A
     heuristic choice only: every λ >= 0 gives a valid bound.
     """
-    from .model import dispersion_coefficients, rate_bracket
+    from .model import dispersion_coefficients, distances_sq, rate_bracket
 
-    q = np.asarray(trajectory, dtype=float)
     P = np.linspace(0.0, scenario.p_max, points)
-    d2 = [np.sum((q - np.asarray(w, float)) ** 2, axis=1) + scenario.H**2 for w in (scenario.bob, scenario.eve)]
-    g_b, g_e = (scenario.xi0 * P[None, :] / d[:, None] for d in d2)
+    g_b, g_e = (scenario.xi0 * P[None, :] / d[:, None] for d in distances_sq(scenario, trajectory))
     R = np.nan_to_num(rate_bracket(g_b, g_e, *dispersion_coefficients(scenario)), nan=0.0)   # (N, points)
 
     def dual(lam: float) -> float:

@@ -168,17 +168,16 @@ def test_design_lambda_minimises_the_lagrangian_at_the_trajectory():
     # bound's multiplier (2.60), and still above the design's AESR (weak duality)
     from nlpsec.bound import _lambda_ceiling, _Slots
     from nlpsec.chain import design_lambda
-    from nlpsec.model import dispersion_coefficients, rate_bracket
+    from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 
     s = Scenario.paper(T=25, L=400)
     sol = solve(s, backend="nlp", starts=4, workers=1)
     hi = _lambda_ceiling(_Slots.of(s, 1e-6))
     lam = design_lambda(s, sol.trajectory, lam_hi=hi)
     assert 0 < lam < hi
-    q = np.asarray(sol.trajectory)
     P = np.linspace(0, s.p_max, 4001)
-    d2 = [np.sum((q - np.asarray(w)) ** 2, axis=1) + s.H**2 for w in (s.bob, s.eve)]
-    R = rate_bracket(s.xi0 * P / d2[0][:, None], s.xi0 * P / d2[1][:, None], *dispersion_coefficients(s))
+    d_b2, d_e2 = distances_sq(s, sol.trajectory)
+    R = rate_bracket(s.xi0 * P / d_b2[:, None], s.xi0 * P / d_e2[:, None], *dispersion_coefficients(s))
 
     def lagrangian(l):
         return (1 - s.eps_bob) * (l * s.p_avg + np.mean(np.maximum(np.max(R - l * P, axis=1), 0)))

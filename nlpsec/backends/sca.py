@@ -416,6 +416,21 @@ class _Cone:
         return status, text, -(sol.obj_val + offset), np.asarray(sol.x)
 
 
+def _dispersion_rows(R: list, C: list, row: int, ix: dict, lhs) -> int:
+    """Append the sparsity of z_b, z_e >= 0 and of (13) (one row per slot: the variable
+    ``lhs(i)`` with z_i, i in "b", "e") to the row and column lists; the next free row."""
+    ar = np.arange(ix["z_b"].size)
+    for i in "be":  # z >= 0
+        R.append(row + ar)
+        C.append(ix[f"z_{i}"])
+        row += ar.size
+    for i in "be":  # (13)
+        R += [row + ar] * 2
+        C += [lhs(i), ix[f"z_{i}"]]
+        row += ar.size
+    return row
+
+
 class _TrajectoryCone(_Cone):
     """(15) in Clarabel's form: the problem of :attr:`SCAProblems.traj`, with the slack
     l_i of (12) eliminated.
@@ -454,14 +469,7 @@ class _TrajectoryCone(_Cone):
             C.append(ix[f"u_{i}"])
             row += N
         if fin:
-            for i in "be":  # z >= 0
-                R.append(row + ar)
-                C.append(ix[f"z_{i}"])
-                row += N
-            for i in "be":  # (13)
-                R += [row + ar] * 2
-                C += [ix[f"u_{i}"], ix[f"z_{i}"]]
-                row += N
+            row = _dispersion_rows(R, C, row, ix, lambda i: ix[f"u_{i}"])
         self.n_nonneg = row - 4
         # SOC (1a), cone k on rows 3k..3k+2: (step | qx[k+1] - qx[k] | qy[k+1] - qy[k])
         k = np.arange(N - 1)
@@ -561,14 +569,7 @@ class _PowerCone(_Cone):
         C = [ix["p"]] * 3
         row = 2 * N + 1
         if fin:
-            for i in "be":  # z >= 0
-                R.append(row + ar)
-                C.append(ix[f"z_{i}"])
-                row += N
-            for i in "be":  # (13)
-                R += [row + ar] * 2
-                C += [ix["p"], ix[f"z_{i}"]]
-                row += N
+            row = _dispersion_rows(R, C, row, ix, lambda i: ix["p"])
         self.n_nonneg = row
         # exponential cones, rows 3n, 3n+1, 3n+2: (t | 1 | 1 + gd_b p)
         R += [row + 3 * ar, row + 3 * ar + 2]
