@@ -41,6 +41,15 @@ The bound is built in relaxation steps, each valid under exact arithmetic:
      derivative 1/((1+γ)² sqrt(γ(γ+2))) decreases), so its chord bounds it; a line's
      maximum is at an end. Bound (ii) is second-order accurate in the P-width.
 
+   - Both are first order in the box's extent in q: a and b are taken at different
+     corners. Near a slot's maximum that costs tens of thousands of boxes (paper
+     geometry, T = 60 s: 45-62k boxes in a slot at the hover point or at the tip of its
+     set). So each box also gets a bound that is second order in q and in P
+     (:func:`_box_bound_second`: each piece of (4) bounded by a tangent or a chord, in
+     the variables where it is concave or convex, and the discs of S_n by weak duality),
+     and the smaller is kept; it is computed only for the boxes the first one cannot
+     drop. The same slots then take 430-810 boxes.
+
    A box is dropped when it misses one of S_n's two discs, or when its bound is within
    the tolerance of the best feasible value found in that slot; the slot's certified
    value is the largest bound of any box it dropped that way (so pruning never depends
@@ -98,6 +107,8 @@ _SPLITS_Q = 4
 _SPLITS_P = 4
 #: Slots within this many slots of the pivot get the pivot's constraint.
 PIVOT_WINDOW = 6
+#: Pivot cells split per round of the pivot search (best first).
+PIVOT_BATCH = 4
 
 
 @dataclass(frozen=True)
@@ -192,9 +203,10 @@ class _Slots:
     c_e: float
     step_relaxed: float      # longest move v_max dt, widened by feas_tol [m]
     scenario: Scenario
-    #: (cos θ, sin θ) when positions are in a frame rotated by θ (bob, eve and the discs'
-    #: centres then given in it; :mod:`nlpsec.chain`'s cells aligned with the motion)
-    frame: tuple[float, float] | None = None
+    #: (cos θ, sin θ) per slot, arrays (N,), when each slot's positions are in a frame
+    #: rotated by its θ (:mod:`nlpsec.chain`'s cells aligned with the motion); bob, eve
+    #: and the discs' centres are then arrays (N, 2), each row in its slot's frame
+    frame: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
     def of(cls, scenario: Scenario, feas_tol: float) -> "_Slots":
@@ -217,17 +229,25 @@ class _Slots:
 
     def bounding_box(self) -> tuple[np.ndarray, ...]:
         """(x_lo, x_hi, y_lo, y_hi) [m] per slot: the bounding box of S_n (both discs)."""
-        return (np.max([c[0] - r for c, r in self.discs], axis=0), np.min([c[0] + r for c, r in self.discs], axis=0),
-                np.max([c[1] - r for c, r in self.discs], axis=0), np.min([c[1] + r for c, r in self.discs], axis=0))
+        cs = [(_xy(c, slice(None)), r) for c, r in self.discs]
+        return (np.max([c[0] - r for c, r in cs], axis=0), np.min([c[0] + r for c, r in cs], axis=0),
+                np.max([c[1] - r for c, r in cs], axis=0), np.min([c[1] + r for c, r in cs], axis=0))
 
-    def rate(self, x, y, p):
-        """The bracket R(q, P) of eq. (4) at points (x, y) [m], P [W], by the exact model
-        (used for the feasible values only, never for a bound)."""
+    def rate(self, x, y, p, slot=None):
+        """The bracket R(q, P) of eq. (4) at points (x, y) [m] of slots ``slot``, P [W], by
+        the exact model (used for the feasible values only, never for a bound)."""
         if self.frame is not None:
-            c, sn = self.frame
+            c, sn = self.frame[0][slot], self.frame[1][slot]
             x, y = c * x - sn * y, sn * x + c * y
         g_b, g_e = snr(self.scenario, np.stack([x, y], axis=-1), p)
         return rate_bracket(g_b, g_e, self.c_b, self.c_e)
+
+
+def _xy(point, slot):
+    """(x, y) of a point given once (2,), or per slot (N, 2) (frames along the motion,
+    :attr:`_Slots.frame`), then taken at ``slot``."""
+    point = np.asarray(point)
+    return (point[0], point[1]) if point.ndim == 1 else (point[slot, 0], point[slot, 1])
 
 
 def _dist2_range(x0, x1, y0, y1, w):
@@ -239,10 +259,20 @@ def _dist2_range(x0, x1, y0, y1, w):
     return dx_lo**2 + dy_lo**2, dx_hi**2 + dy_hi**2
 
 
-def _box_bound(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1) -> np.ndarray:
-    """An upper bound of R(q, P) - λP over each box (see the module docstring, step 3)."""
-    db2_lo, db2_hi = _dist2_range(x0, x1, y0, y1, s.bob)
-    _, de2_hi = _dist2_range(x0, x1, y0, y1, s.eve)
+def _box_bound(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -> np.ndarray:
+    """An upper bound of R(q, P) - λP over each box (see the module docstring, step 3):
+    the smaller of the first-order bound in q (:func:`_box_bound_first`) and the
+    second-order one (:func:`_box_bound_second`); with ``slot`` (each box's slot), the
+    latter also uses S_n's discs."""
+    return np.minimum(_box_bound_first(s, lam, x0, x1, y0, y1, p0, p1, slot),
+                      _box_bound_second(s, lam, x0, x1, y0, y1, p0, p1, slot))
+
+
+def _box_bound_first(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -> np.ndarray:
+    """An upper bound of R(q, P) - λP over each box from the extreme gains a, b over the
+    box (module docstring, step 3): first order in the box's extent in q."""
+    db2_lo, db2_hi = _dist2_range(x0, x1, y0, y1, _xy(s.bob, slot))
+    _, de2_hi = _dist2_range(x0, x1, y0, y1, _xy(s.eve, slot))
     lo, hi = 1.0 - _REL, 1.0 + _REL
     a_lo = s.xi0 / ((db2_hi + s.h2) * hi) * lo
     a_hi = s.xi0 / ((db2_lo + s.h2) * lo) * hi
@@ -276,6 +306,150 @@ def _box_bound(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1) -> np.ndarray:
     return best
 
 
+def _quad_max(k1, m1, k2, m2, lo, hi, k3=None, m3=None):
+    """max over t in [lo, hi] of k1 (t - m1)^2 + k2 (t - m2)^2 [+ k3 (t - m3)^2]: at an
+    end, or at the vertex when the sum is concave (exact up to rounding)."""
+    if k3 is None:
+        k, km = k1 + k2, k1 * m1 + k2 * m2
+
+        def f(t):
+            return k1 * (t - m1) ** 2 + k2 * (t - m2) ** 2
+    else:
+        k, km = k1 + k2 + k3, k1 * m1 + k2 * m2 + k3 * m3
+
+        def f(t):
+            return k1 * (t - m1) ** 2 + k2 * (t - m2) ** 2 + k3 * (t - m3) ** 2
+    concave = k < 0
+    vertex = np.clip(km / np.where(concave, k, -1.0), lo, hi)
+    return np.maximum(np.maximum(f(lo), f(hi)), np.where(concave, f(vertex), -np.inf))
+
+
+def _dsqrt_v(g):
+    """d sqrt(V)/dγ = 1 / ((1+γ)^2 sqrt(γ(γ+2))) for γ > 0."""
+    return 1.0 / ((1.0 + g) ** 2 * np.sqrt(g * (g + 2.0)))
+
+
+#: Below this relative width an interval's chord slope is replaced by a derivative at
+#: its end (valid: see :func:`_box_bound_second`), since a difference quotient over a
+#: tiny interval loses its digits.
+_CHORD_MIN = 1e-7
+
+
+def _box_bound_second(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -> np.ndarray:
+    """An upper bound of R(q, P) - λP over each box, second order in the box's extent in
+    q and in P (step 3's bound is first order in q: it takes the gains a and b at two
+    different corners, which near a maximum inside S_n costs thousands of boxes a slot).
+
+    With u = d_b^2 + H^2, w = d_e^2 + H^2 (eqs. (2), (5)), X = xi0, and γ_b = XP/u,
+    γ_e = XP/w, the bracket of eq. (4) is
+
+        R = [log2(u + XP) - log2 u] - [log2(w + XP) - log2 w] - c_b sqrtV(γ_b) - c_e sqrtV(γ_e).
+
+    Over the box, (u, w, P) lies in [u_lo, u_hi] x [w_lo, w_hi] x [P0, P1], and each
+    piece has a bound that is linear in P for fixed (u, w) and linear in u (or w) for
+    fixed P, each from a convexity fact:
+
+    - log2(u + XP) is concave in (u, P): its tangent plane at the middle;
+    - -log2 u is convex: its chord over [u_lo, u_hi];
+    - -log2(w + XP) is convex in (w, P): the bilinear interpolation of its corner values
+      (convex along each axis), i.e. at P = P0 and P = P1 its chord in w;
+    - log2 w is concave: its tangent at the middle;
+    - -sqrtV(γ) is convex and decreasing (sqrtV is concave, module docstring): its chord
+      over γ's range, whose slope σ <= 0 multiplies γ = XP/u >= XP(2u_m - u)/u_m^2 (the
+      tangent of the convex 1/u, times P >= 0); the same for Eve with w.
+
+    The sum is linear in P for fixed q, so its maximum over P is at P0 or P1. At each,
+    it is k_u u(q) + k_w w(q) + const, a separable quadratic in (x, y), maximised exactly
+    per coordinate (:func:`_quad_max`). With ``slot``, the discs of S_n enter by weak
+    duality: for μ >= 0, max over box ∩ {|q - c| <= r} <= max over the box of the same
+    plus μ(r^2 - |q - c|^2), again separable; μ is the disc's multiplier at the point of
+    its circle nearest the box centre (any μ >= 0 is valid), and the smaller of the
+    bounds with and without it is kept. This is what makes boxes on S_n's edge (where
+    the slots that cannot reach Bob have their maximum) cheap.
+
+    A chord's slope over an interval narrower than ``_CHORD_MIN`` of its end is replaced
+    by the convex function's derivative at the upper end, which is at least the chord's
+    slope: the line through the lower end with it stays above the function there.
+    """
+    h, X = s.h2, s.xi0
+    n = np.size(x0)
+    # both power ends at once: every array below has the boxes twice, at P0 then at P1
+    x0, x1, y0, y1 = (np.tile(np.broadcast_to(a, (n,)), 2) for a in (x0, x1, y0, y1))
+    p0, p1 = np.tile(np.broadcast_to(p0, (n,)), 2), np.tile(np.broadcast_to(p1, (n,)), 2)
+    pe = np.concatenate([p0[:n], p1[:n]])
+    sl = None if slot is None else np.tile(np.broadcast_to(slot, (n,)), 2)
+    bx, by = _xy(s.bob, sl)
+    ex, ey = _xy(s.eve, sl)
+    db_lo, db_hi = _dist2_range(x0, x1, y0, y1, (bx, by))
+    de_lo, de_hi = _dist2_range(x0, x1, y0, y1, (ex, ey))
+    u_lo, u_hi, w_lo, w_hi = db_lo + h, db_hi + h, de_lo + h, de_hi + h
+    du, dw = u_hi - u_lo, w_hi - w_lo
+    u_m, w_m, p_m = 0.5 * (u_lo + u_hi), 0.5 * (w_lo + w_hi), 0.5 * (p0 + p1)
+
+    def log_chord_slope(lo, width, hi):   # chord slope of -log2 on [lo, lo + width]
+        wide = width > _CHORD_MIN * lo
+        return np.where(wide, -np.log1p(width / lo) / (LN2 * np.where(wide, width, 1.0)), -1.0 / (hi * LN2))
+
+    def sqrt_v_chord_slope(g_lo, g_hi):   # chord slope of -sqrtV on [g_lo, g_hi], <= 0
+        dg = g_hi - g_lo
+        wide = dg > _CHORD_MIN * g_hi
+        pos = g_hi > 0
+        return np.where(wide, -(_sqrt_v(g_hi) - _sqrt_v(g_lo)) / np.where(wide, dg, 1.0),
+                        np.where(pos, -_dsqrt_v(np.where(pos, g_hi, 1.0)), 0.0))
+
+    k_logu = log_chord_slope(u_lo, du, u_hi)
+    k_logw = 1.0 / (w_m * LN2)
+    r1 = 1.0 / ((u_m + X * p_m) * LN2)
+    gb_lo, gb_hi, ge_lo, ge_hi = X * p0 / u_hi, X * p1 / u_lo, X * p0 / w_hi, X * p1 / w_lo
+    sb, se = sqrt_v_chord_slope(gb_lo, gb_hi), sqrt_v_chord_slope(ge_lo, ge_hi)
+    base = w_lo + X * pe
+    k_w_pe = log_chord_slope(base, dw, w_hi + X * pe)
+    ku = r1 + k_logu - s.c_b * sb * X * pe / u_m**2
+    kw = k_w_pe + k_logw - s.c_e * se * X * pe / w_m**2
+    c = (np.log2(u_m + X * p_m) + r1 * (X * (pe - p_m) - u_m) - np.log2(u_lo) - k_logu * u_lo
+         + np.log2(w_m) - k_logw * w_m - np.log2(base) - k_w_pe * w_lo
+         - s.c_b * (_sqrt_v(gb_lo) + sb * (gb_lo - 2.0 * X * pe / u_m))
+         - s.c_e * (_sqrt_v(ge_lo) + se * (ge_lo - 2.0 * X * pe / w_m)) - lam * pe + (ku + kw) * h)
+    # the size of the terms that cancel, for the rounding margin
+    margin = 10.0 * _REL * (1.0 + 2.0 * np.abs(np.log2(u_hi + X * p1)) + 2.0 * np.abs(np.log2(w_hi + X * p1))
+                            + (s.c_b + s.c_e) * (1.0 + np.abs(sb) * gb_hi + np.abs(se) * ge_hi) + lam * p1
+                            + np.abs(ku) * u_hi + np.abs(kw) * w_hi)
+    val = c + _quad_max(ku, bx, kw, ex, x0, x1) + _quad_max(ku, by, kw, ey, y0, y1)
+    if slot is not None:
+        xc, yc = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        big = 1.0 + np.maximum(np.maximum(np.abs(x0), np.abs(x1)), np.maximum(np.abs(y0), np.abs(y1)))
+        val = np.array(val)   # written in place below
+        for centre, radius in s.discs:
+            r = radius[sl]
+            cx, cy = _xy(centre, sl)
+            # only boxes that reach outside the disc gain from its multiplier, and only
+            # discs far wider than the coordinates' rounding (the multiplier grows as 1/r;
+            # the end slots' discs of feas_tol * v_max dt gain nothing from it)
+            _, far2 = _dist2_range(x0, x1, y0, y1, (cx, cy))
+            j = np.flatnonzero((far2 > r * r) & (r > 1e-6 * (big + np.abs(cx) + np.abs(cy))))
+            if j.size == 0:
+                continue
+            r, cx, cy = r[j], cx[j] if np.ndim(cx) else cx, cy[j] if np.ndim(cy) else cy
+            bxj, byj = (bx[j], by[j]) if np.ndim(bx) else (bx, by)
+            exj, eyj = (ex[j], ey[j]) if np.ndim(ex) else (ex, ey)
+            kuj, kwj = ku[j], kw[j]
+            dx, dy = xc[j] - cx, yc[j] - cy
+            d = np.hypot(dx, dy)
+            off = d > 0
+            nx = np.where(off, dx / np.where(off, d, 1.0), 1.0)
+            ny = np.where(off, dy / np.where(off, d, 1.0), 0.0)
+            qx, qy = cx + r * nx, cy + r * ny
+            grad_n = 2.0 * ((kuj * (qx - bxj) + kwj * (qx - exj)) * nx + (kuj * (qy - byj) + kwj * (qy - eyj)) * ny)
+            mu = np.maximum(0.0, grad_n / (2.0 * r))
+            mu = np.where(np.isfinite(mu), mu, 0.0)
+            alt = (c[j] + mu * r * r + _quad_max(kuj, bxj, kwj, exj, x0[j], x1[j], -mu, cx)
+                   + _quad_max(kuj, byj, kwj, eyj, y0[j], y1[j], -mu, cy))
+            span = r + np.sqrt(far2[j])
+            val[j] = np.minimum(val[j], alt + 20.0 * _REL * mu * span * span)
+    val = val + margin
+    return np.maximum(val[:n], val[n:]).reshape(np.shape(np.broadcast_to(x0[:n], (n,))))
+
+
 def _box_dist2(x0, x1, y0, y1, bx0, bx1, by0, by1):
     """Exact squared distance between boxes [x0, x1] x [y0, y1] and [bx0, bx1] x [by0, by1]."""
     dx = np.maximum(np.maximum(bx0 - x1, x0 - bx1), 0.0)
@@ -293,8 +467,9 @@ def _misses_discs(s: _Slots, slot, x0, x1, y0, y1, pivot=None) -> np.ndarray:
     # coordinate of 1e4 m
     big = np.maximum(np.maximum(np.abs(x0), np.abs(x1)), np.maximum(np.abs(y0), np.abs(y1)))
     for c, r in s.discs:
+        c = _xy(c, slot)
         d2, _ = _dist2_range(x0, x1, y0, y1, c)
-        pad = 1e-13 * (1.0 + big + abs(float(c[0])) + abs(float(c[1])))
+        pad = 1e-13 * (1.0 + big + np.abs(c[0]) + np.abs(c[1]))
         miss |= d2 * (1 - _REL) > (r[slot] + pad) ** 2
     if pivot is not None:
         bx0, bx1, by0, by1, rho = pivot
@@ -314,6 +489,7 @@ def _feasible_point(s: _Slots, slot, x, y, pivot=None):
         f = np.where(out, rho / np.where(out, d, 1.0) * (1 - 1e-12), 1.0)
         x, y = nx + (x - nx) * f, ny + (y - ny) * f
     for c, r in s.discs:
+        c = _xy(c, slot)
         r = r[slot] / (1 + _REL)
         dx, dy = x - c[0], y - c[1]
         d = np.hypot(dx, dy)
@@ -322,6 +498,7 @@ def _feasible_point(s: _Slots, slot, x, y, pivot=None):
         x, y = c[0] + dx * f, c[1] + dy * f
     ok = np.ones(np.shape(x), dtype=bool)
     for c, r in s.discs:
+        c = _xy(c, slot)
         ok &= (x - c[0]) ** 2 + (y - c[1]) ** 2 <= (r[slot] / (1 + _REL)) ** 2
     if pivot is not None:
         ok &= _box_dist2(x, x, y, y, bx0, bx1, by0, by1) <= (rho / (1 + _REL)) ** 2
@@ -388,14 +565,16 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         if grp.size == 0:
             break
         examined += grp.size
-        ub = _box_bound(s, lam, x0, x1, y0, y1, p0, p1)
+        # the cheap first-order bound first; the second-order one only where that one
+        # cannot drop the box (below)
+        ub = _box_bound_first(s, lam, x0, x1, y0, y1, p0, p1, slot)
         # feasible values: the box centre moved into the set, at the middle power and at
         # the lowest (where [R]^+ - λP >= -λ p0)
         piv = None if g_pivot is None else tuple(a[grp] for a in g_pivot)
         cx, cy, ok = _feasible_point(s, slot, 0.5 * (x0 + x1), 0.5 * (y0 + y1), piv)
         empty[grp[ok]] = False
         pc = 0.5 * (p0 + p1)
-        at_mid = s.rate(cx, cy, pc) - lam * pc
+        at_mid = s.rate(cx, cy, pc, slot) - lam * pc
         use_mid = at_mid >= -lam * p0
         val = np.where(ok, np.where(use_mid, at_mid, -lam * p0), -np.inf)
         p_val = np.where(use_mid, pc, p0)
@@ -407,7 +586,12 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         lower[gi], arg_p[gi], arg_x[gi], arg_y[gi] = val[bi], p_val[bi], cx[bi], cy[bi]
         # no feasible point yet: compare with the floor 0 (P = 0) instead of -inf
         ref = np.where(np.isfinite(lower[grp]), lower[grp], 0.0)
-        done = ub <= ref + atol + rtol * np.abs(ref)
+        close = ref + atol + rtol * np.abs(ref)
+        need = ~(ub <= close)
+        if np.any(need):
+            ub[need] = np.minimum(ub[need], _box_bound_second(s, lam, x0[need], x1[need], y0[need], y1[need],
+                                                              p0[need], p1[need], slot[need]))
+        done = ub <= close
         if np.any(done):
             np.maximum.at(upper, grp[done], ub[done])
         live = ~done
@@ -424,8 +608,11 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         # bisect each box along the variable that loosens its bound most: compare the
         # bound with q shrunk to the box centre against the bound with P shrunk to it
         xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
-        u_p = _box_bound(s, lam, xm, xm, ym, ym, p0, p1)   # only P's width left
-        u_q = _box_bound(s, lam, x0, x1, y0, y1, pm, pm)   # only q's width left
+        sl = g_slot[grp]
+        # in one call: the bound with only P's width left, then with only q's
+        both = _box_bound(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+                          np.r_[p0, pm], np.r_[p1, pm], np.r_[sl, sl])
+        u_p, u_q = both[:grp.size], both[grp.size:]
         split_p = (ub - u_q) > (ub - u_p)
         split_x = ~split_p & (x1 - x0 >= y1 - y0)
         split_y = ~split_p & ~split_x
@@ -436,7 +623,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     else:
         if grp.size:
             closed = False
-            np.maximum.at(upper, grp, _box_bound(s, lam, x0, x1, y0, y1, p0, p1))
+            np.maximum.at(upper, grp, _box_bound(s, lam, x0, x1, y0, y1, p0, p1, g_slot[grp]))
     # a group whose set is not certified empty is worth at least 0 (P = 0)
     upper = np.where(empty & ~np.isfinite(upper), upper, np.maximum(upper, 0.0))
     upper = np.maximum(upper, lower)
@@ -687,9 +874,14 @@ def _pivot_search(s: _Slots, lam: float, m: int, eps_bob: float, budget: int,
     add(cells)
     deadline = limits.get("deadline")
     while leaves and evaluated < budget and not (deadline is not None and time.perf_counter() > deadline):
-        _, (x0, x1, y0, y1) = heapq.heappop(leaves)
-        xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-        add([(x0, xm, y0, ym), (xm, x1, y0, ym), (x0, xm, ym, y1), (xm, x1, ym, y1)])
+        # the PIVOT_BATCH largest leaves at once: one branch and bound for all their
+        # children (a call has a fixed cost of its rounds, whatever its size)
+        kids = []
+        for _ in range(min(PIVOT_BATCH, len(leaves), max(1, (budget - evaluated) // 4))):
+            _, (x0, x1, y0, y1) = heapq.heappop(leaves)
+            xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            kids += [(x0, xm, y0, ym), (xm, x1, y0, ym), (x0, xm, ym, y1), (xm, x1, ym, y1)]
+        add(kids)
     value = -leaves[0][0] if leaves else -np.inf
     return {"value": float(value), "boxes": boxes, "closed": closed, "evaluated": evaluated,
             "cells": len(leaves)}

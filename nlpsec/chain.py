@@ -157,6 +157,7 @@ class ChainRelaxation:
         self._frames(along)
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
         self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
+        self.atol_now = cell_atol     # and its absolute part [bits/channel use]
         self.min_size = float(min_size)
         self.max_boxes = int(max_boxes)
         self.boxes = 0
@@ -229,7 +230,12 @@ class ChainRelaxation:
             self.cos, self.sin = np.ones(N), np.zeros(N)
         # the discs' centres, Bob and Eve in each slot's frame
         self.centres = [self._to_local(c) for c, _ in s.discs]
-        self._local = {}
+        # the per-slot relaxation with each slot's positions in its frame (distances, and
+        # so every bound, are those of the original positions)
+        self.s_local = s if not self.rotated else dataclasses.replace(
+            s, bob=np.column_stack(self._to_local(s.bob)), eve=np.column_stack(self._to_local(s.eve)),
+            discs=tuple((np.column_stack(cen), r) for cen, (_, r) in zip(self.centres, s.discs)),
+            frame=(self.cos, self.sin))
 
     def _to_local(self, point) -> tuple[np.ndarray, np.ndarray]:
         x, y = float(point[0]), float(point[1])
@@ -247,38 +253,22 @@ class ChainRelaxation:
                 np.max([cv - rr for (_, cv), rr in zip(self.centres, r)], axis=0),
                 np.min([cv + rr for (_, cv), rr in zip(self.centres, r)], axis=0))
 
-    def _slots_in_frame(self, n: int) -> _Slots:
-        """The per-slot relaxation with positions in slot n's frame (distances, and so
-        every bound, are those of the original positions)."""
-        if n not in self._local:
-            s = self.s
-            loc = lambda p: np.array([a[n] for a in self._to_local(p)])
-            self._local[n] = dataclasses.replace(
-                s, bob=loc(s.bob), eve=loc(s.eve),
-                discs=tuple((np.array([cu[n], cv[n]]), r) for (cu, cv), (_, r) in zip(self.centres, s.discs)),
-                frame=(float(self.cos[n]), float(self.sin[n])))
-        return self._local[n]
-
     def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:
         """v_n(C) >= max of g over C ∩ S_n for each (slot, cell); -inf if C ∩ S_n is empty;
         +inf if a non-finite number appeared (never pruned, never trusted)."""
         out = np.empty(slot.size)
-        if self.rotated:
-            groups = [(self._slots_in_frame(int(n)), np.flatnonzero(slot == n)) for n in np.unique(slot)]
-        else:
-            groups = [(self.s, np.arange(slot.size))]
-        for s, idx in groups:
-            for a in range(0, idx.size, chunk):
-                k = idx[a:a + chunk]
-                sl, c = slot[k], cells[k]
-                piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
-                bb = _branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.cell_atol,
-                                       max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
-                                       deadline=self.deadline,
-                                       max_examined=None if BOXES_PER_CELL is None else BOXES_PER_CELL * k.size)
-                self.boxes += bb["boxes"]
-                v = bb["upper"]
-                out[k] = np.where(np.isnan(v), np.inf, v)
+        s = self.s_local
+        for a in range(0, slot.size, chunk):
+            k = np.arange(a, min(a + chunk, slot.size))
+            sl, c = slot[k], cells[k]
+            piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
+            bb = _branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
+                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
+                                   deadline=self.deadline,
+                                   max_examined=None if BOXES_PER_CELL is None else BOXES_PER_CELL * k.size)
+            self.boxes += bb["boxes"]
+            v = bb["upper"]
+            out[k] = np.where(np.isnan(v), np.inf, v)
         return out
 
     def _drop(self, mask: np.ndarray) -> None:
@@ -418,6 +408,12 @@ class ChainRelaxation:
             if incumbent > 0 and math.isfinite(self.best_value) and self.best_value > 0:
                 gap = (self.best_value - incumbent) / self.best_value
                 self.rtol_now = min(max(self.cell_rtol, GAP_SHARE * gap), 1e-2)
+            # and a chain adds one cell per active slot: an absolute tolerance of rtol times
+            # the mean slot value adds at most rtol to the sum's relative value as well, and
+            # spares the cells of small value (T = 42 s: cells worth 0.003-0.1 bits at the
+            # active part's ends took 1000-1900 boxes each at rtol alone)
+            if math.isfinite(total) and total > 0:
+                self.atol_now = max(self.cell_atol, self.rtol_now * total / max(self.active.size, 1))
             now = time.perf_counter()
             self.history.append((now, self.best_value))
             ran = now - self.history[0][0]

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, solve, upper_bound
-from nlpsec.bound import BOUND_STATUSES, _box_bound, _Slots
+from nlpsec.bound import BOUND_STATUSES, _box_bound, _box_bound_second, _Slots
 
 from conftest import REFERENCE, bound_of, random_designs, scenarios
 
@@ -43,6 +43,41 @@ def test_box_bound_is_above_every_point_of_the_box(scenario, data):
     y[:, :4] = np.c_[cy - wy, cy - wy, cy + wy, cy + wy]
     p[:, :2] = np.c_[p0, p1]
     val = s.rate(x, y, p) - lam * p
+    assert np.all(val.max(axis=1) <= ub), float(np.max(val.max(axis=1) - ub))
+
+
+@settings(max_examples=30)
+@given(scenario=scenarios(), data=st.data())
+def test_second_order_bound_is_above_every_point_of_box_and_set(scenario, data):
+    # boxes on the edges of S_n's discs, where the discs' multipliers enter, and around
+    # Bob, from huge to 1e-4 m wide and at P widths down to 1e-5 P_max
+    s = _Slots.of(scenario, 0.0)
+    lam = data.draw(st.floats(0.0, 2.0 * s.xi0 / s.h2))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
+    k, m = 64, 600
+    slot = rng.integers(0, s.N, k)
+    (c1, r1), (c2, r2) = s.discs
+    ang = rng.uniform(0.0, 2.0 * np.pi, k)
+    pick = rng.integers(0, 3, k)
+    cx = np.choose(pick, [c1[0] + r1[slot] * np.cos(ang), c2[0] + r2[slot] * np.cos(ang), np.full(k, s.bob[0])])
+    cy = np.choose(pick, [c1[1] + r1[slot] * np.sin(ang), c2[1] + r2[slot] * np.sin(ang), np.full(k, s.bob[1])])
+    cx, cy = cx + rng.normal(0.0, 3.0, k), cy + rng.normal(0.0, 3.0, k)
+    wx = rng.exponential(3.0, k) * rng.choice([1e-4, 1e-2, 1.0, 30.0], k)
+    wy = rng.exponential(3.0, k) * rng.choice([1e-4, 1e-2, 1.0, 30.0], k)
+    p0 = rng.uniform(0.0, s.p_max, k) * rng.integers(0, 2, k)
+    p1 = np.minimum(s.p_max, p0 + rng.exponential(0.1, k) * s.p_max * rng.choice([1e-5, 1e-2, 1.0], k))
+    box = (cx - wx, cx + wx, cy - wy, cy + wy, p0, p1)
+    ub = _box_bound_second(s, lam, *box, slot)
+    x = (cx - wx)[:, None] + 2 * wx[:, None] * rng.random((k, m))
+    y = (cy - wy)[:, None] + 2 * wy[:, None] * rng.random((k, m))
+    p = p0[:, None] + (p1 - p0)[:, None] * rng.random((k, m))
+    x[:, :4] = np.c_[cx - wx, cx + wx, cx - wx, cx + wx]
+    y[:, :4] = np.c_[cy - wy, cy - wy, cy + wy, cy + wy]
+    p[:, :2] = np.c_[p0, p1]
+    inside = np.ones((k, m), dtype=bool)
+    for c, r in s.discs:   # only the points of S_n count (the multipliers assume them)
+        inside &= (x - c[0]) ** 2 + (y - c[1]) ** 2 <= r[slot][:, None] ** 2
+    val = np.where(inside, s.rate(x, y, p) - lam * p, -np.inf)
     assert np.all(val.max(axis=1) <= ub), float(np.max(val.max(axis=1) - ub))
 
 
@@ -145,7 +180,7 @@ def test_infinite_blocklength_bound_is_above_the_finite_one(paper42):
 
 
 def test_a_limit_gives_a_valid_looser_bound(paper42):
-    loose = bound_of(paper42, max_boxes=20_000, pivot_evals=0)
+    loose = bound_of(paper42, max_boxes=500, pivot_evals=0)
     fine = bound_of(paper42, pivot_evals=0)
     assert loose.status == "max_iter"
     assert loose.value >= fine.value >= REFERENCE["nlp"]["jtpo"]["T42_L400"]
