@@ -373,15 +373,25 @@ def _box_bound_second(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) 
     """
     h, X = s.h2, s.xi0
     n = np.size(x0)
-    # both power ends at once: every array below has the boxes twice, at P0 then at P1
-    x0, x1, y0, y1 = (np.tile(np.broadcast_to(a, (n,)), 2) for a in (x0, x1, y0, y1))
-    p0, p1 = np.tile(np.broadcast_to(p0, (n,)), 2), np.tile(np.broadcast_to(p1, (n,)), 2)
-    pe = np.concatenate([p0[:n], p1[:n]])
-    sl = None if slot is None else np.tile(np.broadcast_to(slot, (n,)), 2)
+    x0, x1, y0, y1, p0, p1 = (np.broadcast_to(a, (n,)) for a in (x0, x1, y0, y1, p0, p1))
+    sl = None if slot is None else np.broadcast_to(slot, (n,))
     bx, by = _xy(s.bob, sl)
     ex, ey = _xy(s.eve, sl)
     db_lo, db_hi = _dist2_range(x0, x1, y0, y1, (bx, by))
     de_lo, de_hi = _dist2_range(x0, x1, y0, y1, (ex, ey))
+    far = []   # per disc: the box's largest squared distance from its centre, and the centre
+    if slot is not None:
+        for centre, _ in s.discs:
+            cxy = _xy(centre, sl)
+            far.append((_dist2_range(x0, x1, y0, y1, cxy)[1], cxy))
+    # both power ends at once: every array below has the boxes twice, at P0 then at P1
+    two = lambda a: np.tile(a, 2) if np.ndim(a) else a
+    x0, x1, y0, y1, p0, p1, db_lo, db_hi, de_lo, de_hi = (
+        two(a) for a in (x0, x1, y0, y1, p0, p1, db_lo, db_hi, de_lo, de_hi))
+    bx, by, ex, ey = two(bx), two(by), two(ex), two(ey)
+    sl = None if sl is None else two(sl)
+    far = [(two(f2), (two(c[0]), two(c[1]))) for f2, c in far]
+    pe = np.concatenate([p0[:n], p1[n:]])
     u_lo, u_hi, w_lo, w_hi = db_lo + h, db_hi + h, de_lo + h, de_hi + h
     du, dw = u_hi - u_lo, w_hi - w_lo
     u_m, w_m, p_m = 0.5 * (u_lo + u_hi), 0.5 * (w_lo + w_hi), 0.5 * (p0 + p1)
@@ -419,13 +429,11 @@ def _box_bound_second(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) 
         xc, yc = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
         big = 1.0 + np.maximum(np.maximum(np.abs(x0), np.abs(x1)), np.maximum(np.abs(y0), np.abs(y1)))
         val = np.array(val)   # written in place below
-        for centre, radius in s.discs:
+        for (centre, radius), (far2, (cx, cy)) in zip(s.discs, far):
             r = radius[sl]
-            cx, cy = _xy(centre, sl)
             # only boxes that reach outside the disc gain from its multiplier, and only
             # discs far wider than the coordinates' rounding (the multiplier grows as 1/r;
             # the end slots' discs of feas_tol * v_max dt gain nothing from it)
-            _, far2 = _dist2_range(x0, x1, y0, y1, (cx, cy))
             j = np.flatnonzero((far2 > r * r) & (r > 1e-6 * (big + np.abs(cx) + np.abs(cy))))
             if j.size == 0:
                 continue
@@ -610,7 +618,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
         sl = g_slot[grp]
         # in one call: the bound with only P's width left, then with only q's
-        both = _box_bound(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+        both = _box_bound_second(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
                           np.r_[p0, pm], np.r_[p1, pm], np.r_[sl, sl])
         u_p, u_q = both[:grp.size], both[grp.size:]
         split_p = (ub - u_q) > (ub - u_p)
