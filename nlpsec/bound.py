@@ -107,6 +107,9 @@ _SPLITS_Q = 4
 _SPLITS_P = 4
 #: Slots within this many slots of the pivot get the pivot's constraint.
 PIVOT_WINDOW = 6
+#: A bound at most this [bits/channel use] is tried for an exact 0
+#: (:func:`_rate_never_positive`): tolerances and margins alone give about 1e-11 to 1e-9.
+ZERO_TRY = 1e-6
 #: Pivot cells split per round of the pivot search (best first).
 PIVOT_BATCH = 4
 
@@ -769,6 +772,16 @@ def upper_bound(
                   coarse_rtol=coarse, lam_tried=sorted({k[0] for k in evals}),
                   pivot_evals=pivot_evals, pivot_rtol=max(rtol, PIVOT_RTOL), dual_value=float(value),
                   time_limit=time_limit)
+    if 0.0 < value <= ZERO_TRY and not out_of_time() and _rate_never_positive(s, deadline=deadline):
+        # the bound is its rounding margins only: certify that no reachable point has a
+        # positive rate at any power, and the bound is exactly 0
+        n = scenario.N
+        params.update(zero_certificate=True, dual_value=float(value))
+        return Bound(
+            value=0.0, status="optimal", lam=float(best_lam), slot_values=np.zeros(n), slot_lower=bb["lower"],
+            params=params, boxes=int(boxes), wall_time=time.perf_counter() - t0, scenario=scenario,
+            message="no reachable point has a positive rate at any power: every design has AESR 0",
+        )
     pivot = _pivot_slot(s, bb) if pivot_evals and math.isfinite(value) and not out_of_time() else None
     if pivot is not None:
         pv = _pivot_search(s, best_lam, pivot, scenario.eps_bob, pivot_evals, bb["upper"],
@@ -937,6 +950,68 @@ def _eve_closer_everywhere(s: _Slots) -> bool:
             cands.append(small[0] - small[1] * u)
         if min(float((p - m) @ u) for p in cands) < margin:
             return False
+    return True
+
+
+def _rate_never_positive(s: _Slots, max_examined: int = 400_000, deadline: float | None = None) -> bool:
+    """True when R(q, P) <= 0 is certified for every slot, every q of its (widened)
+    reachable set and every 0 <= P <= P_max (then every feasible design has AESR 0
+    exactly); False when it is not (a point with R > 0, or the budget spent).
+
+    Branch and bound over boxes of (x, y, P) at λ = 0. A box is done when its bound
+    (:func:`_box_bound`, margins included) is < 0, or, for a box [.] x [0, P1], when
+
+        (a_hi - b_lo)^+ sqrt(P1) / ln 2 < c_b sqrt(2 a_lo) / (1 + a_lo P1)   (rounded outward):
+
+    with log2((1+aP)/(1+bP)) <= (a-b)^+ P / ln 2 and sqrtV(γ) >= sqrt(2γ)/(1+γ), every
+    P in (0, P1] has R <= sqrt(P) [(a_hi - b_lo)^+ sqrt(P1)/ln 2 - c_b sqrt(2 a_lo)/(1 + a_lo P1)]
+    < 0 (Eve's dispersion term only subtracts), and R = 0 at P = 0. This is where the
+    ordinary bound cannot reach exactly 0: for finite L the rate falls below 0 near
+    P = 0 with infinite slope, but every box at P = 0 is worth 0 plus its rounding margin.
+    """
+    slot = np.arange(s.N)
+    grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, slot)
+    slot = slot[grp]
+    lo, hi = 1.0 - 1e3 * _REL, 1.0 + 1e3 * _REL
+    examined = 0
+    while slot.size:
+        keep = ~_misses_discs(s, slot, x0, x1, y0, y1)
+        slot, x0, x1, y0, y1, p0, p1 = (a[keep] for a in (slot, x0, x1, y0, y1, p0, p1))
+        if slot.size == 0:
+            break
+        examined += slot.size
+        cx, cy, ok = _feasible_point(s, slot, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        if np.any(ok & (s.rate(cx, cy, np.where(ok, p1, 0.0), slot) > 0)):
+            return False
+        if examined > max_examined or (deadline is not None and time.perf_counter() > deadline):
+            return False
+        ub = _box_bound(s, 0.0, x0, x1, y0, y1, p0, p1, slot)
+        db_lo, db_hi = _dist2_range(x0, x1, y0, y1, _xy(s.bob, slot))
+        _, de_hi = _dist2_range(x0, x1, y0, y1, _xy(s.eve, slot))
+        a_hi = s.xi0 / ((db_lo + s.h2) * lo) * hi
+        a_lo = s.xi0 / ((db_hi + s.h2) * hi) * lo
+        b_lo = s.xi0 / ((de_hi + s.h2) * hi) * lo
+        rise = np.maximum(a_hi - b_lo, 0.0) * np.sqrt(p1) / LN2 * hi
+        fall = s.c_b * np.sqrt(2.0 * a_lo) / (1.0 + a_lo * p1) * lo
+        near_zero = (p0 == 0.0) & (rise < fall)
+        done = (ub < 0.0) | near_zero
+        if np.any(np.isnan(ub) & ~near_zero):
+            return False
+        live = ~done
+        slot, x0, x1, y0, y1, p0, p1 = (a[live] for a in (slot, x0, x1, y0, y1, p0, p1))
+        # bisect: P where the box starts at 0 (the test needs a small P1), else the wider
+        # of q's axes and P by the same rule as the branch and bound
+        xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
+        u = _box_bound(s, 0.0, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+                       np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
+        u_p, u_q = u[:slot.size], u[slot.size:]
+        split_p = u_p > u_q
+        split_x = ~split_p & (x1 - x0 >= y1 - y0)
+        split_y = ~split_p & ~split_x
+        slot = np.r_[slot, slot]
+        x0, x1 = np.r_[x0, np.where(split_x, xm, x0)], np.r_[np.where(split_x, xm, x1), x1]
+        y0, y1 = np.r_[y0, np.where(split_y, ym, y0)], np.r_[np.where(split_y, ym, y1), y1]
+        p0, p1 = np.r_[p0, np.where(split_p, pm, p0)], np.r_[np.where(split_p, pm, p1), p1]
     return True
 
 
