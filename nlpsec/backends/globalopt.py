@@ -61,6 +61,8 @@ CHAIN_RESERVE = 0.05
 #: DPs: a call starts with one and must leave room for splits and the next), each followed
 #: by an Ipopt start from its best path when that path is new.
 CHAIN_SLICE = 0.25
+#: The chain's cells get this share of ``tol`` as their branch-and-bound tolerance.
+CELL_TOL_SHARE = 0.25
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
              "sca": True, "bound_options": None, "bound": None}
@@ -353,7 +355,10 @@ def solve(
             lam_chain = design_lambda(scenario, q0, lam_hi=_lambda_ceiling(_Slots.of(scenario, feas_tol)))
         log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam_chain, bound.lam)
         # cells in frames along that trajectory's motion (thin along it, long across)
+        # cells valued to CELL_TOL_SHARE of tol: their looseness adds at most that to the
+        # chain's relative value (T = 42 s, L = 400: the chain alone 11.9 s at 1e-4, 9.1 s at 3e-4)
         chain = ChainRelaxation(scenario, lam_chain, feas_tol=bound.params.get("feas_tol", 1e-6),
+                                cell_rtol=max(CELL_TOL_SHARE * tol, 1e-6),
                                 deadline=deadline - CHAIN_RESERVE * limit, along=q0 if inc0 > 0 else None)
         seeded = None   # the chain path last given to Ipopt
         while not closed():
