@@ -165,6 +165,10 @@ class ChainRelaxation:
         # here: a cut value is looser, still valid); refine() sets it per round
         self.deadline: float | None = deadline
         self.last_dp = 0.0                   # wall time of the last chain DP [s]
+        # the last DP's (total, through, path) while no cell was split since: pruning keeps
+        # it exact (a cell's best chain never passes a pruned cell, whose chains are all
+        # below the threshold), so a call that starts where the last one stopped reuses it
+        self._dp: tuple | None = None
         self.history: list[tuple[float, float]] = []   # (perf_counter(), best bound) per round
         self.rounds = 0
         self.pruned = 0
@@ -372,10 +376,14 @@ class ChainRelaxation:
             # no room for a DP, its splits and the next DP (a later call with little time left)
             return self._state(t0, "time")
         while True:
-            t_dp = time.perf_counter()
-            total, through, path = self._chains()
-            dp_time = self.last_dp = time.perf_counter() - t_dp
-            self.rounds += 1
+            if self._dp is not None and self._dp[1].size == self.cells.shape[0]:
+                total, through, path = self._dp
+                dp_time = self.last_dp
+            else:
+                t_dp = time.perf_counter()
+                total, through, path = self._chains()
+                dp_time = self.last_dp = time.perf_counter() - t_dp
+                self.rounds += 1
             bound_sum = max(total, self.pruned_max)
             value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
                 0.0 if bound_sum == -math.inf else math.inf)
@@ -388,6 +396,7 @@ class ChainRelaxation:
                 self.pruned += int(np.count_nonzero(dead))
                 self._drop(dead)
                 through = through[~dead]
+            self._dp = (total, through, path)
             log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d, DP %.2f s",
                      self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes,
                      dp_time)
@@ -460,6 +469,7 @@ class ChainRelaxation:
         (D = v_max dt) plus h_v sin(half the turn) for the extent h_v across it; cells
         thin along and long across need far fewer cells for the same slack where the
         path runs straight."""
+        self._dp = None
         c, sl, parent = self.cells[mask], self.slot[mask], self.value[mask]
         xm, ym = 0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3])
         hu, hv = c[:, 1] - c[:, 0], c[:, 3] - c[:, 2]
