@@ -961,11 +961,12 @@ def _rate_never_positive(s: _Slots, max_examined: int = 400_000, deadline: float
     Branch and bound over boxes of (x, y, P) at λ = 0. A box is done when its bound
     (:func:`_box_bound`, margins included) is < 0, or, for a box [.] x [0, P1], when
 
-        (a_hi - b_lo)^+ sqrt(P1) / ln 2 < c_b sqrt(2 a_lo) / (1 + a_lo P1)   (rounded outward):
+        (a_hi - b_lo)^+ sqrt(P1) / ln 2 < c_b min_{a = a_lo, a_hi} sqrt(2a) / (1 + a P1)   (rounded outward):
 
     with log2((1+aP)/(1+bP)) <= (a-b)^+ P / ln 2 and sqrtV(γ) >= sqrt(2γ)/(1+γ), every
-    P in (0, P1] has R <= sqrt(P) [(a_hi - b_lo)^+ sqrt(P1)/ln 2 - c_b sqrt(2 a_lo)/(1 + a_lo P1)]
-    < 0 (Eve's dispersion term only subtracts), and R = 0 at P = 0. This is where the
+    P in (0, P1] has R <= sqrt(P) [(a_hi - b_lo)^+ sqrt(P1)/ln 2 - c_b sqrt(2a)/(1 + a P1)]
+    < 0 (sqrt(2a)/(1 + a P1) rises and then falls in a, so its least value over
+    [a_lo, a_hi] is at an end; Eve's dispersion term only subtracts), and R = 0 at P = 0. This is where the
     ordinary bound cannot reach exactly 0: for finite L the rate falls below 0 near
     P = 0 with infinite slope, but every box at P = 0 is worth 0 plus its rounding margin.
     """
@@ -992,7 +993,9 @@ def _rate_never_positive(s: _Slots, max_examined: int = 400_000, deadline: float
         a_lo = s.xi0 / ((db_hi + s.h2) * hi) * lo
         b_lo = s.xi0 / ((de_hi + s.h2) * hi) * lo
         rise = np.maximum(a_hi - b_lo, 0.0) * np.sqrt(p1) / LN2 * hi
-        fall = s.c_b * np.sqrt(2.0 * a_lo) / (1.0 + a_lo * p1) * lo
+        # sqrt(2a)/(1 + a P1) rises and then falls in a: its least over [a_lo, a_hi] is at an end
+        fall = s.c_b * np.minimum(np.sqrt(2.0 * a_lo) / (1.0 + a_lo * p1 * hi),
+                                  np.sqrt(2.0 * a_hi) / (1.0 + a_hi * p1 * hi)) * lo
         near_zero = (p0 == 0.0) & (rise < fall)
         done = (ub < 0.0) | near_zero
         if np.any(np.isnan(ub) & ~near_zero):
