@@ -240,6 +240,18 @@ class ChainRelaxation:
             s, bob=np.column_stack(self._to_local(s.bob)), eve=np.column_stack(self._to_local(s.eve)),
             discs=tuple((np.column_stack(cen), r) for cen, (_, r) in zip(self.centres, s.discs)),
             frame=(self.cos, self.sin))
+        # rotating Bob, Eve and the discs' centres into the frames rounds them by a few
+        # ulps of the coordinates; where those are huge against the altitude (1e5 m at
+        # H = 0.01 m) that moves the rate by more than the bounds' margins. Each cell
+        # value gets the rate's Lipschitz constant in q times that rounding, generously:
+        # |dR/du| <= (1/ln 2 + 0.3 c_b) / u (γ sqrtV'(γ) <= 0.22), |grad u| <= 2 sqrt(u),
+        # u >= H^2, and the same for Eve with w
+        self.frame_margin = 0.0
+        if self.rotated:
+            size = 1.0 + max(float(np.max(np.abs(np.r_[c, s.bob, s.eve]))) + float(np.max(r))
+                             for c, r in s.discs)
+            lipschitz = 2.0 * (2.0 / math.log(2.0) + 0.3 * (s.c_b + s.c_e)) / math.sqrt(s.h2)
+            self.frame_margin = lipschitz * 64.0 * np.finfo(float).eps * size
 
     def _to_local(self, point) -> tuple[np.ndarray, np.ndarray]:
         x, y = float(point[0]), float(point[1])
@@ -271,7 +283,7 @@ class ChainRelaxation:
                                    deadline=self.deadline,
                                    max_examined=None if BOXES_PER_CELL is None else BOXES_PER_CELL * k.size)
             self.boxes += bb["boxes"]
-            v = bb["upper"]
+            v = bb["upper"] + self.frame_margin
             out[k] = np.where(np.isnan(v), np.inf, v)
         return out
 
@@ -555,7 +567,8 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
     for _ in range(sweeps):
         for (cu, cv), (_, r) in zip(centres, s.discs):
             c = (cu[slot], cv[slot])
-            rr = r[slot] * (1 + 1e-9) + 1e-9      # outward: the cut never takes a set point
+            # outward, also by the rounding of coordinates of 1e5 m: the cut never takes a set point
+            rr = r[slot] * (1 + 1e-9) + 1e-9 + 1e-12 * (np.abs(c[0]) + np.abs(c[1]) + r[slot])
             for lo_a, hi_a, lo_b, hi_b, ca, cb in ((x0, x1, y0, y1, c[0], c[1]), (y0, y1, x0, x1, c[1], c[0])):
                 db = np.maximum(np.maximum(lo_b - cb, cb - hi_b), 0.0)
                 half = np.sqrt(np.maximum(rr * rr - db * db, 0.0)) * (1 + 1e-9) + 1e-9
