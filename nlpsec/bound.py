@@ -616,21 +616,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
             np.maximum.at(upper, grp, ub)
             grp = grp[:0]
             break
-        # bisect each box along the variable that loosens its bound most: compare the
-        # bound with q shrunk to the box centre against the bound with P shrunk to it
-        xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
-        sl = g_slot[grp]
-        # in one call: the bound with only P's width left, then with only q's
-        both = _box_bound_second(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
-                          np.r_[p0, pm], np.r_[p1, pm], np.r_[sl, sl])
-        u_p, u_q = both[:grp.size], both[grp.size:]
-        split_p = (ub - u_q) > (ub - u_p)
-        split_x = ~split_p & (x1 - x0 >= y1 - y0)
-        split_y = ~split_p & ~split_x
+        x0, x1, y0, y1, p0, p1 = _bisect(s, lam, g_slot[grp], x0, x1, y0, y1, p0, p1)
         grp = np.r_[grp, grp]
-        x0, x1 = np.r_[x0, np.where(split_x, xm, x0)], np.r_[np.where(split_x, xm, x1), x1]
-        y0, y1 = np.r_[y0, np.where(split_y, ym, y0)], np.r_[np.where(split_y, ym, y1), y1]
-        p0, p1 = np.r_[p0, np.where(split_p, pm, p0)], np.r_[np.where(split_p, pm, p1), p1]
     else:
         if grp.size:
             closed = False
@@ -640,6 +627,23 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     upper = np.maximum(upper, lower)
     return {"upper": upper, "lower": lower, "arg_p": arg_p, "arg_x": arg_x, "arg_y": arg_y,
             "boxes": examined, "closed": closed}
+
+
+def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1):
+    """Each box bisected along the variable that loosens its bound most: P when the
+    second-order bound with only P's width left exceeds the one with only q's (the
+    first-order bound would always blame q), else q's wider axis. Returns the children's
+    (x0, x1, y0, y1, p0, p1), first halves then second halves."""
+    xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
+    both = _box_bound_second(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+                             np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
+    u_p, u_q = both[:np.size(x0)], both[np.size(x0):]
+    split_p = u_p > u_q
+    split_x = ~split_p & (x1 - x0 >= y1 - y0)
+    split_y = ~split_p & ~split_x
+    return (np.r_[x0, np.where(split_x, xm, x0)], np.r_[np.where(split_x, xm, x1), x1],
+            np.r_[y0, np.where(split_y, ym, y0)], np.r_[np.where(split_y, ym, y1), y1],
+            np.r_[p0, np.where(split_p, pm, p0)], np.r_[np.where(split_p, pm, p1), p1])
 
 
 def _slot_duals(s: _Slots, lam: float, **limits):
@@ -1002,19 +1006,8 @@ def _rate_never_positive(s: _Slots, max_examined: int = 400_000, deadline: float
             return False
         live = ~done
         slot, x0, x1, y0, y1, p0, p1 = (a[live] for a in (slot, x0, x1, y0, y1, p0, p1))
-        # bisect: P where the box starts at 0 (the test needs a small P1), else the wider
-        # of q's axes and P by the same rule as the branch and bound
-        xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
-        u = _box_bound(s, 0.0, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
-                       np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
-        u_p, u_q = u[:slot.size], u[slot.size:]
-        split_p = u_p > u_q
-        split_x = ~split_p & (x1 - x0 >= y1 - y0)
-        split_y = ~split_p & ~split_x
+        x0, x1, y0, y1, p0, p1 = _bisect(s, 0.0, slot, x0, x1, y0, y1, p0, p1)
         slot = np.r_[slot, slot]
-        x0, x1 = np.r_[x0, np.where(split_x, xm, x0)], np.r_[np.where(split_x, xm, x1), x1]
-        y0, y1 = np.r_[y0, np.where(split_y, ym, y0)], np.r_[np.where(split_y, ym, y1), y1]
-        p0, p1 = np.r_[p0, np.where(split_p, pm, p0)], np.r_[np.where(split_p, pm, p1), p1]
     return True
 
 

@@ -20,6 +20,19 @@ from conftest import REFERENCE, bound_of, random_designs, scenarios
 
 # ---- step 3: the box bound is above the function everywhere in the box ---------------
 
+def _points_of_boxes(rng, cx, cy, wx, wy, p0, p1, m):
+    """m random points (x, y, P) of each box [cx ± wx] x [cy ± wy] x [p0, p1], the first
+    ones its corners and power ends, where monotone pieces peak."""
+    k = cx.size
+    x = (cx - wx)[:, None] + 2 * wx[:, None] * rng.random((k, m))
+    y = (cy - wy)[:, None] + 2 * wy[:, None] * rng.random((k, m))
+    p = p0[:, None] + (p1 - p0)[:, None] * rng.random((k, m))
+    x[:, :4] = np.c_[cx - wx, cx + wx, cx - wx, cx + wx]
+    y[:, :4] = np.c_[cy - wy, cy - wy, cy + wy, cy + wy]
+    p[:, :2] = np.c_[p0, p1]
+    return x, y, p
+
+
 @settings(max_examples=40)
 @given(scenario=scenarios(), data=st.data())
 def test_box_bound_is_above_every_point_of_the_box(scenario, data):
@@ -34,14 +47,7 @@ def test_box_bound_is_above_every_point_of_the_box(scenario, data):
     p0 = rng.uniform(0.0, s.p_max, k) * rng.integers(0, 2, k)  # half the boxes start at P = 0
     p1 = np.minimum(s.p_max, p0 + rng.exponential(0.3, k) * s.p_max)
     ub = _box_bound(s, lam, cx - wx, cx + wx, cy - wy, cy + wy, p0, p1)
-    u = rng.random((k, 400))
-    x = (cx - wx)[:, None] + 2 * wx[:, None] * u
-    y = (cy - wy)[:, None] + 2 * wy[:, None] * rng.random((k, 400))
-    p = p0[:, None] + (p1 - p0)[:, None] * rng.random((k, 400))
-    # the corners and the power ends, where monotone pieces peak
-    x[:, :4] = np.c_[cx - wx, cx + wx, cx - wx, cx + wx]
-    y[:, :4] = np.c_[cy - wy, cy - wy, cy + wy, cy + wy]
-    p[:, :2] = np.c_[p0, p1]
+    x, y, p = _points_of_boxes(rng, cx, cy, wx, wy, p0, p1, 400)
     val = s.rate(x, y, p) - lam * p
     assert np.all(val.max(axis=1) <= ub), float(np.max(val.max(axis=1) - ub))
 
@@ -68,12 +74,7 @@ def test_second_order_bound_is_above_every_point_of_box_and_set(scenario, data):
     p1 = np.minimum(s.p_max, p0 + rng.exponential(0.1, k) * s.p_max * rng.choice([1e-5, 1e-2, 1.0], k))
     box = (cx - wx, cx + wx, cy - wy, cy + wy, p0, p1)
     ub = _box_bound_second(s, lam, *box, slot)
-    x = (cx - wx)[:, None] + 2 * wx[:, None] * rng.random((k, m))
-    y = (cy - wy)[:, None] + 2 * wy[:, None] * rng.random((k, m))
-    p = p0[:, None] + (p1 - p0)[:, None] * rng.random((k, m))
-    x[:, :4] = np.c_[cx - wx, cx + wx, cx - wx, cx + wx]
-    y[:, :4] = np.c_[cy - wy, cy - wy, cy + wy, cy + wy]
-    p[:, :2] = np.c_[p0, p1]
+    x, y, p = _points_of_boxes(rng, cx, cy, wx, wy, p0, p1, m)
     inside = np.ones((k, m), dtype=bool)
     for c, r in s.discs:   # only the points of S_n count (the multipliers assume them)
         inside &= (x - c[0]) ** 2 + (y - c[1]) ** 2 <= r[slot][:, None] ** 2
