@@ -546,7 +546,8 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
                       max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q,
-                      deadline: float | None = None, max_examined: int | None = None):
+                      deadline: float | None = None, max_examined: int | None = None,
+                      max_per_group: int | None = None):
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
     (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
     by0, by1, rho) arrays, group g also requires q within rho[g] of the box
@@ -557,7 +558,10 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
     valid). A group whose set is empty gets ``upper = -inf``. ``deadline`` (a
     ``time.perf_counter()`` value) and ``max_examined`` (boxes examined in all) stop the
-    search like ``max_boxes`` does.
+    search like ``max_boxes`` does; ``max_per_group`` stops it for each group that has
+    examined that many boxes (its open boxes count at their bounds), so that one hard
+    group cannot spend the others' share (a chain cell shrunk to a sliver of 1e-7 m
+    where no feasible point is found took 250k boxes and more).
     """
     grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot, splits_q)
     lower = np.full(g_slot.size, -np.inf)
@@ -567,6 +571,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     upper = np.full(g_slot.size, -np.inf)   # largest bound of a box dropped for being close
     empty = np.ones(g_slot.size, dtype=bool)
     examined = 0
+    spent = np.zeros(g_slot.size, dtype=np.int64)   # boxes kept open per group so far
     closed = True
     for _ in range(max_rounds):
         slot = g_slot[grp]
@@ -608,6 +613,13 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         live = ~done
         grp, x0, x1, y0, y1, p0, p1 = (a[live] for a in (grp, x0, x1, y0, y1, p0, p1))
         ub = ub[live]
+        if max_per_group is not None and grp.size:
+            spent += np.bincount(grp, minlength=g_slot.size)
+            over = spent[grp] > max_per_group
+            if np.any(over):
+                closed = False
+                np.maximum.at(upper, grp[over], ub[over])
+                grp, x0, x1, y0, y1, p0, p1, ub = (a[~over] for a in (grp, x0, x1, y0, y1, p0, p1, ub))
         if grp.size == 0:
             break
         if (2 * grp.size > max_boxes or (deadline is not None and time.perf_counter() > deadline)
@@ -631,12 +643,16 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
 
 def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1):
     """Each box bisected along the variable that loosens its bound most: P when the
-    second-order bound with only P's width left exceeds the one with only q's (the
-    first-order bound would always blame q), else q's wider axis. Returns the children's
-    (x0, x1, y0, y1, p0, p1), first halves then second halves."""
+    bound with only P's width left exceeds the one with only q's, else q's wider axis.
+    Returns the children's (x0, x1, y0, y1, p0, p1), first halves then second halves.
+
+    Both bounds are the smaller of the two kinds (:func:`_box_bound`): asking the
+    second-order one alone splits large boxes where it is the looser one along the wrong
+    variable (a random geometry, T = 61 s, L = 1000: the chain's new cells took 5400
+    boxes each instead of a few hundred)."""
     xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
-    both = _box_bound_second(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
-                             np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
+    both = _box_bound(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+                      np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
     u_p, u_q = both[:np.size(x0)], both[np.size(x0):]
     split_p = u_p > u_q
     split_x = ~split_p & (x1 - x0 >= y1 - y0)

@@ -281,7 +281,7 @@ class ChainRelaxation:
             bb = _branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
                                    max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
                                    deadline=self.deadline,
-                                   max_examined=None if BOXES_PER_CELL is None else BOXES_PER_CELL * k.size)
+                                   max_per_group=BOXES_PER_CELL)
             self.boxes += bb["boxes"]
             v = bb["upper"] + self.frame_margin
             out[k] = np.where(np.isnan(v), np.inf, v)

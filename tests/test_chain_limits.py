@@ -257,3 +257,21 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
     ref = solve(s, backend="nlp", starts=2, workers=1)
     assert st.value >= max(best, ref.aesr) and math.isfinite(st.value)
     assert st.rounds >= 2
+
+
+def test_a_per_group_box_budget_gives_valid_looser_values():
+    # the chain's cells each get at most BOXES_PER_CELL boxes (one hard cell, a sliver
+    # where no feasible point is found, cannot spend the others' share): a group stopped
+    # by its budget keeps its open boxes' bounds, which stay above its maximum
+    from nlpsec.bound import _branch_and_bound, _Slots
+
+    s = _Slots.of(Scenario.paper(T=42.0), 1e-6)
+    groups = np.arange(s.N)
+    kw = dict(rtol=1e-6, atol=1e-9, max_boxes=4_000_000, max_rounds=200)
+    fine = _branch_and_bound(s, 6.0, groups, **kw)
+    capped = _branch_and_bound(s, 6.0, groups, max_per_group=100, **kw)
+    assert fine["closed"] and not capped["closed"]
+    assert capped["boxes"] < fine["boxes"]
+    # the fine values are within their tolerance of each slot's maximum
+    assert np.all(capped["upper"] >= fine["upper"] - 1e-6 * np.abs(fine["upper"]) - 1e-9)
+    assert np.all(capped["upper"] >= fine["lower"])
