@@ -92,9 +92,10 @@ MAX_SPLITS_PER_ROUND = 8000
 #: In frames along the motion, a cell is split across one axis only when that axis's
 #: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
 SPLIT_RATIO = 2.0
-#: Boxes the branch and bound of a batch of new cells examines, per cell, at most: a
+#: Boxes the branch and bound of each new cell keeps open, over its rounds, at most: a
 #: cell whose value is still open then keeps its open boxes' bounds (valid, looser) and
-#: is split if it matters (large cells far from Bob cost thousands of boxes each).
+#: is split if it matters (large cells far from Bob cost thousands of boxes each, and a
+#: cell shrunk to a sliver where no feasible point is found would cost without end).
 BOXES_PER_CELL: int | None = 2000
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
 MAX_CELLS = 400_000
