@@ -559,7 +559,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     valid). A group whose set is empty gets ``upper = -inf``. ``deadline`` (a
     ``time.perf_counter()`` value) and ``max_examined`` (boxes examined in all) stop the
     search like ``max_boxes`` does; ``max_per_group`` stops it for each group that has
-    examined that many boxes (its open boxes count at their bounds), so that one hard
+    kept that many boxes open over its rounds (they count at their bounds), so that one hard
     group cannot spend the others' share (a chain cell shrunk to a sliver of 1e-7 m
     where no feasible point is found took 250k boxes and more).
     """
