@@ -488,10 +488,33 @@ def _misses_discs(s: _Slots, slot, x0, x1, y0, y1, pivot=None) -> np.ndarray:
     return miss
 
 
-def _feasible_point(s: _Slots, slot, x, y, pivot=None):
-    """Move (x, y) into S_n (and the pivot set) by projecting onto each set in turn;
-    mask of success. The sets are shrunk by the rounding margin, so an accepted point is
-    in them."""
+def _feasible_point(s: _Slots, slot, x, y, pivot=None, sweeps: int = 4):
+    """Move (x, y) into S_n (and the pivot set) by projecting onto each set in turn, up
+    to ``sweeps`` times (alternating projections: a thin intersection, as of a pivot's
+    set with a reachable set, needs more than one); mask of success. The sets are shrunk
+    by the rounding margin, so an accepted point is in them."""
+    x, y = np.array(x, dtype=float), np.array(y, dtype=float)
+    ok = np.zeros(np.shape(x), dtype=bool)
+    todo = np.flatnonzero(~ok.ravel()) if np.ndim(x) else None
+    for _ in range(sweeps):
+        xs, ys = (x, y) if todo is None else (x.ravel()[todo], y.ravel()[todo])
+        sl = slot if todo is None or np.ndim(slot) == 0 else np.asarray(slot).ravel()[todo]
+        pv = None if pivot is None else tuple(
+            a if np.ndim(a) == 0 or todo is None else np.asarray(a).ravel()[todo] for a in pivot)
+        xs, ys, good = _project_once(s, sl, xs, ys, pv)
+        if todo is None:
+            x, y, ok = xs, ys, good
+            break
+        x.ravel()[todo], y.ravel()[todo] = xs, ys
+        ok.ravel()[todo] = good
+        todo = todo[~good]
+        if todo.size == 0:
+            break
+    return x, y, ok
+
+
+def _project_once(s: _Slots, slot, x, y, pivot=None):
+    """One sweep of :func:`_feasible_point`: the pivot set, then each disc."""
     if pivot is not None:
         bx0, bx1, by0, by1, rho = pivot
         nx, ny = np.clip(x, bx0, bx1), np.clip(y, by0, by1)
@@ -512,6 +535,7 @@ def _feasible_point(s: _Slots, slot, x, y, pivot=None):
         c = _xy(c, slot)
         ok &= (x - c[0]) ** 2 + (y - c[1]) ** 2 <= (r[slot] / (1 + _REL)) ** 2
     if pivot is not None:
+        bx0, bx1, by0, by1, rho = pivot
         ok &= _box_dist2(x, x, y, y, bx0, bx1, by0, by1) <= (rho / (1 + _REL)) ** 2
     return x, y, ok
 
@@ -592,8 +616,14 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
         pc = 0.5 * (p0 + p1)
         at_mid = s.rate(cx, cy, pc, slot) - lam * pc
         use_mid = at_mid >= -lam * p0
-        val = np.where(ok, np.where(use_mid, at_mid, -lam * p0), -np.inf)
-        p_val = np.where(use_mid, pc, p0)
+        val = np.where(use_mid, at_mid, -lam * p0)
+        # and at P = 0, where the value is exactly 0: a group with a feasible point is worth
+        # at least 0 (else a group whose maximum is 0, a pivot cell's part of S_n where no
+        # rate is positive, compares its boxes' bounds of 1e-11 with a negative value
+        # found at P > 0 and never closes: 10 million boxes at T = 42 s, L = 100)
+        off = val < 0.0
+        val = np.where(ok, np.where(off, 0.0, val), -np.inf)
+        p_val = np.where(off, 0.0, np.where(use_mid, pc, p0))
         order = np.lexsort((val, grp))
         last = np.r_[grp[order][1:] != grp[order][:-1], True]
         best_idx = order[last]
