@@ -1020,6 +1020,11 @@ def _rate_never_positive(s: _Slots, max_examined: int = 400_000, deadline: float
     ordinary bound cannot reach exactly 0: for finite L the rate falls below 0 near
     P = 0 with infinite slope, but every box at P = 0 is worth 0 plus its rounding margin.
     """
+    if not s.c_b > 0.0:
+        # L = inf: no dispersion term, so no box at P = 0 can pass (its bound is its margin
+        # above 0); the rate is <= 0 everywhere only where Eve is closer everywhere, which
+        # _eve_closer_everywhere decides exactly
+        return False
     slot = np.arange(s.N)
     grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, slot)
     slot = slot[grp]
