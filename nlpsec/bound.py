@@ -494,21 +494,13 @@ def _feasible_point(s: _Slots, slot, x, y, pivot=None, sweeps: int = 4):
     set with a reachable set, needs more than one); mask of success. The sets are shrunk
     by the rounding margin, so an accepted point is in them."""
     x, y = np.array(x, dtype=float), np.array(y, dtype=float)
-    ok = np.zeros(np.shape(x), dtype=bool)
-    todo = np.flatnonzero(~ok.ravel()) if np.ndim(x) else None
+    slot = np.broadcast_to(slot, x.shape)
+    ok = np.zeros(x.shape, dtype=bool)
     for _ in range(sweeps):
-        xs, ys = (x, y) if todo is None else (x.ravel()[todo], y.ravel()[todo])
-        sl = slot if todo is None or np.ndim(slot) == 0 else np.asarray(slot).ravel()[todo]
-        pv = None if pivot is None else tuple(
-            a if np.ndim(a) == 0 or todo is None else np.asarray(a).ravel()[todo] for a in pivot)
-        xs, ys, good = _project_once(s, sl, xs, ys, pv)
-        if todo is None:
-            x, y, ok = xs, ys, good
-            break
-        x.ravel()[todo], y.ravel()[todo] = xs, ys
-        ok.ravel()[todo] = good
-        todo = todo[~good]
-        if todo.size == 0:
+        todo = ~ok
+        pv = None if pivot is None else tuple(np.broadcast_to(a, x.shape)[todo] for a in pivot)
+        x[todo], y[todo], ok[todo] = _project_once(s, slot[todo], x[todo], y[todo], pv)
+        if ok.all():
             break
     return x, y, ok
 
@@ -570,8 +562,7 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
                       max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q,
-                      deadline: float | None = None, max_examined: int | None = None,
-                      max_per_group: int | None = None):
+                      deadline: float | None = None, max_per_group: int | None = None):
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
     (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
     by0, by1, rho) arrays, group g also requires q within rho[g] of the box
@@ -581,8 +572,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     the point of the lower value (``arg_x``, ``arg_y``, ``arg_p``), plus ``boxes``
     examined and ``closed`` (False if a limit stopped the search; ``upper`` is still
     valid). A group whose set is empty gets ``upper = -inf``. ``deadline`` (a
-    ``time.perf_counter()`` value) and ``max_examined`` (boxes examined in all) stop the
-    search like ``max_boxes`` does; ``max_per_group`` stops it for each group that has
+    ``time.perf_counter()`` value) stops the search like ``max_boxes`` does;
+    ``max_per_group`` stops it for each group that has
     kept that many boxes open over its rounds (they count at their bounds), so that one hard
     group cannot spend the others' share (a chain cell shrunk to a sliver of 1e-7 m
     where no feasible point is found took 250k boxes and more).
@@ -652,8 +643,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
                 grp, x0, x1, y0, y1, p0, p1, ub = (a[~over] for a in (grp, x0, x1, y0, y1, p0, p1, ub))
         if grp.size == 0:
             break
-        if (2 * grp.size > max_boxes or (deadline is not None and time.perf_counter() > deadline)
-                or (max_examined is not None and examined > max_examined)):
+        if 2 * grp.size > max_boxes or (deadline is not None and time.perf_counter() > deadline):
             closed = False
             np.maximum.at(upper, grp, ub)
             grp = grp[:0]

@@ -70,6 +70,7 @@ from itertools import pairwise
 import numpy as np
 
 from .bound import _REL, _branch_and_bound, _Slots
+from .model import LN2
 from .scenario import Scenario
 
 __all__ = ["ChainRelaxation", "ChainState", "design_lambda"]
@@ -251,7 +252,7 @@ class ChainRelaxation:
         if self.rotated:
             size = 1.0 + max(float(np.max(np.abs(np.r_[c, s.bob, s.eve]))) + float(np.max(r))
                              for c, r in s.discs)
-            lipschitz = 2.0 * (2.0 / math.log(2.0) + 0.3 * (s.c_b + s.c_e)) / math.sqrt(s.h2)
+            lipschitz = 2.0 * (2.0 / LN2 + 0.3 * (s.c_b + s.c_e)) / math.sqrt(s.h2)
             self.frame_margin = lipschitz * 64.0 * np.finfo(float).eps * size
 
     def _to_local(self, point) -> tuple[np.ndarray, np.ndarray]:
