@@ -562,7 +562,8 @@ def _initial_boxes(s: _Slots, g_slot, g_pivot=None, splits_q: int = _SPLITS_Q):
 
 def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float,
                       max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = _SPLITS_Q,
-                      deadline: float | None = None, max_per_group: int | None = None):
+                      deadline: float | None = None, max_per_group: int | None = None,
+                      split_by_first: bool = False):
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP
     (step 3), for each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1,
     by0, by1, rho) arrays, group g also requires q within rho[g] of the box
@@ -576,7 +577,9 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
     ``max_per_group`` stops it for each group that has
     kept that many boxes open over its rounds (they count at their bounds), so that one hard
     group cannot spend the others' share (a chain cell shrunk to a sliver of 1e-7 m
-    where no feasible point is found took 250k boxes and more).
+    where no feasible point is found took 250k boxes and more). ``split_by_first``: boxes
+    are bisected by the first-order bound alone (:func:`_bisect`), for small boxes such as
+    the chain's cells.
     """
     grp, x0, x1, y0, y1, p0, p1 = _initial_boxes(s, g_slot, g_pivot, splits_q)
     lower = np.full(g_slot.size, -np.inf)
@@ -648,7 +651,8 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
             np.maximum.at(upper, grp, ub)
             grp = grp[:0]
             break
-        x0, x1, y0, y1, p0, p1 = _bisect(s, lam, g_slot[grp], x0, x1, y0, y1, p0, p1)
+        x0, x1, y0, y1, p0, p1 = _bisect(s, lam, g_slot[grp], x0, x1, y0, y1, p0, p1,
+                                         bound=_box_bound_first if split_by_first else _box_bound)
         grp = np.r_[grp, grp]
     else:
         if grp.size:
@@ -661,7 +665,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
             "boxes": examined, "closed": closed}
 
 
-def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1):
+def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1, bound=None):
     """Each box bisected along the variable that loosens its bound most: P when the
     bound with only P's width left exceeds the one with only q's, else q's wider axis.
     Returns the children's (x0, x1, y0, y1, p0, p1), first halves then second halves.
@@ -669,9 +673,14 @@ def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1):
     Both bounds are the smaller of the two kinds (:func:`_box_bound`): asking the
     second-order one alone splits large boxes where it is the looser one along the wrong
     variable (a random geometry, T = 61 s, L = 1000: the chain's new cells took 5400
-    boxes each instead of a few hundred)."""
+    boxes each instead of a few hundred).
+
+    ``bound``: the bound that decides instead (any choice keeps every bound valid). The
+    chain's cells use the first-order one, which costs about a third of the two: on the
+    paper's six turning cases (T = 40 and 42 s), the chain alone to 0.1 % took 48 s in
+    all against 57 s, to the same bounds."""
     xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
-    both = _box_bound(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+    both = (bound or _box_bound)(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
                       np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
     u_p, u_q = both[:np.size(x0)], both[np.size(x0):]
     split_p = u_p > u_q

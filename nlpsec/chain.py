@@ -64,6 +64,7 @@ import dataclasses
 import logging
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -97,7 +98,17 @@ SPLIT_RATIO = 2.0
 #: cell whose value is still open then keeps its open boxes' bounds (valid, looser) and
 #: is split if it matters (large cells far from Bob cost thousands of boxes each, and a
 #: cell shrunk to a sliver where no feasible point is found would cost without end).
-BOXES_PER_CELL: int | None = 2000
+#: Small: the chain's own splits refine a cell where its value matters, and its DP is
+#: what they cost (the paper's six turning cases, T = 40 and 42 s, the chain alone to
+#: 0.1 %: 57 s in all at 20, 80 s at 2000).
+BOXES_PER_CELL: int | None = 20
+#: Cells are pruned where their best chain is below the target less this fraction of the
+#: gap between target and incumbent (so that the pruned cells never hold the bound above
+#: the target through the outward rounding of the chain sums).
+PRUNE_MARGIN = 1e-3
+#: The chain DP runs its two passes in two threads from this many cells on (below, a
+#: thread's start costs more than it saves).
+THREAD_CELLS = 5000
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
 MAX_CELLS = 400_000
 
@@ -145,16 +156,21 @@ class ChainRelaxation:
         first axis follows its motion at that slot, split so that they are thin along the
         motion and long across it (:meth:`_split`). Any frames give a valid bound; the
         default is the identity (boxes in x, y, split in four).
+    threads : int
+        Threads of the chain DP (2: its forward and backward passes side by side).
     """
 
     def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = 1e-6,
                  cell_rtol: float = 1e-4, cell_atol: float = 1e-7, min_size: float = 0.02,
                  max_boxes: int = 4_000_000, deadline: float | None = None,
-                 along=None) -> None:
+                 along=None, threads: int = 1) -> None:
         if not (math.isfinite(lam) and lam >= 0):
             raise ValueError(f"lam must be a finite number >= 0 [1/W], got {lam!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
         self.scenario = scenario
         self.lam = float(lam)
+        self.threads = threads
         self.s = _Slots.of(scenario, feas_tol)
         self._frames(along)
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
@@ -276,17 +292,28 @@ class ChainRelaxation:
         +inf if a non-finite number appeared (never pruned, never trusted)."""
         out = np.empty(slot.size)
         s = self.s_local
-        for a in range(0, slot.size, chunk):
-            k = np.arange(a, min(a + chunk, slot.size))
+
+        def value(k):
             sl, c = slot[k], cells[k]
             piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
             bb = _branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
                                    max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
-                                   deadline=self.deadline,
-                                   max_per_group=BOXES_PER_CELL)
-            self.boxes += bb["boxes"]
+                                   deadline=self.deadline, max_per_group=BOXES_PER_CELL,
+                                   split_by_first=True)
             v = bb["upper"] + self.frame_margin
             out[k] = np.where(np.isnan(v), np.inf, v)
+            return bb["boxes"]
+
+        parts = [np.arange(a, min(a + chunk, slot.size)) for a in range(0, slot.size, chunk)]
+        if self.threads > 1 and slot.size >= THREAD_CELLS:
+            # two halves side by side (each cell's value is its own branch and bound)
+            parts = [p for h in np.array_split(np.arange(slot.size), 2)
+                     for p in np.array_split(h, -(-h.size // chunk))]
+            half = len(parts) // 2
+            other = _executor().submit(lambda: sum(value(k) for k in parts[half:]))
+            self.boxes += sum(value(k) for k in parts[:half]) + other.result()
+        else:
+            self.boxes += sum(value(k) for k in parts)
         return out
 
     def _drop(self, mask: np.ndarray) -> None:
@@ -312,21 +339,36 @@ class ChainRelaxation:
         F = np.full(self.slot.size, -np.inf)
         Bk = np.full(self.slot.size, -np.inf)
         first, last = act[0], act[-1]
-        F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
         arg = np.full(self.slot.size, -1)
-        for n, m in pairwise(act):
-            a0, b0, b1 = starts[n], starts[m], starts[m + 1]
-            prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m),
-                                        frames=self._pair_frames(n, m))
-            F[b0:b1] = self.value[b0:b1] + prev
-            arg[b0:b1] = np.where(src >= 0, a0 + src, -1)
-        Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
-        for k in range(act.size - 2, -1, -1):
-            n, m = act[k], act[k + 1]
-            a0, a1, b0 = starts[n], starts[n + 1], starts[m]
-            nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m),
-                                     frames=self._pair_frames(m, n))
-            Bk[a0:a1] = self.value[a0:a1] + nxt
+
+        def forward():
+            F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
+            for n, m in pairwise(act):
+                a0, b0, b1 = starts[n], starts[m], starts[m + 1]
+                prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m),
+                                            frames=self._pair_frames(n, m))
+                F[b0:b1] = self.value[b0:b1] + prev
+                arg[b0:b1] = np.where(src >= 0, a0 + src, -1)
+
+        def backward():
+            Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
+            for k in range(act.size - 2, -1, -1):
+                n, m = act[k], act[k + 1]
+                a0, a1, b0 = starts[n], starts[n + 1], starts[m]
+                nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m),
+                                         frames=self._pair_frames(m, n))
+                Bk[a0:a1] = self.value[a0:a1] + nxt
+
+        # the two passes are independent: with a second core, the backward one runs in a
+        # thread beside the forward one (numpy releases the GIL in the pair arrays' loops;
+        # measured at 141k cells on the paper's T = 40 s: 3.94 s one after the other, 2.50 s)
+        if self.threads > 1 and self.slot.size >= THREAD_CELLS:
+            back = _executor().submit(backward)
+            forward()
+            back.result()
+        else:
+            forward()
+            backward()
         last_slot = slice(starts[last], starts[last + 1])
         total = float(np.max(F[last_slot], initial=-np.inf))
         path = None
@@ -385,6 +427,12 @@ class ChainRelaxation:
         t0 = time.perf_counter()
         horizon = time_limit if horizon is None else max(horizon, time_limit)
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
+        # cells are pruned at the target, not at the incumbent: a chain through a pruned cell
+        # is then worth at most (nearly) the target, so the bound max(best chain, pruned) can
+        # still reach it, and the cells whose chains lie between the two (most cells late
+        # in a run) leave the DP. Splits still share out the slack above the incumbent.
+        prune_at = max(incumbent, 0.0) + max(target - max(incumbent, 0.0), 0.0) * (1.0 - PRUNE_MARGIN)
+        thr_prune = max(thr, self._from_aesr(prune_at)) if prune_at > 0 else thr
         prev_dp = 0.0
         if self.rounds and 3.0 * self.last_dp > time_limit:
             # no room for a DP, its splits and the next DP (a later call with little time left)
@@ -404,7 +452,7 @@ class ChainRelaxation:
             if value < self.best_value:
                 self.best_value, self.best_path = value, path
             # prune cells that no chain above the threshold passes
-            dead = through <= thr
+            dead = through <= thr_prune
             if np.any(dead):
                 self.pruned_max = max(self.pruned_max, float(np.max(through[dead])))
                 self.pruned += int(np.count_nonzero(dead))
@@ -514,6 +562,17 @@ class ChainRelaxation:
         self.slot = np.concatenate([self.slot, kslot])
         self.value = np.concatenate([self.value, kval])
         self._drop(np.isneginf(self.value))   # certified empty
+
+
+_EXECUTOR: ThreadPoolExecutor | None = None
+
+
+def _executor() -> ThreadPoolExecutor:
+    """One thread for the chain DP's backward pass, started on first use."""
+    global _EXECUTOR
+    if _EXECUTOR is None:
+        _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="nlpsec-chain")
+    return _EXECUTOR
 
 
 def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int = 2001,
@@ -631,26 +690,37 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
         if not np.any(near):
             continue
         rest, todo = todo[~near], todo[near]
-        ok = None
-        for (ua, va, hua, hva), (ub, vb, hub, hvb) in views:
-            gu = np.abs(ua[None, blk] - ub[todo, None])
-            gu -= hua[None, blk]
-            gu -= hub[todo, None]
-            np.maximum(gu, 0, out=gu)
-            gv = np.abs(va[None, blk] - vb[todo, None])
-            gv -= hva[None, blk]
-            gv -= hvb[todo, None]
-            np.maximum(gv, 0, out=gv)
-            gu *= gu
-            gv *= gv
-            gu += gv
-            e = gu <= limit
-            ok = e if ok is None else (ok & e)
+        ok = _within(*views[0], blk, todo, limit)
+        if len(views) > 1:
+            # the other frame's test only for the B boxes that pass the first's somewhere
+            # in the block (a few: most are still far from the block's boxes)
+            rows = np.flatnonzero(ok.any(axis=1))
+            ok = ok[rows] & _within(*views[1], blk, todo[rows], limit)
+            rest, todo = np.concatenate([rest, np.delete(todo, rows)]), todo[rows]
         hit = ok.any(axis=1)
         first = blk[np.argmax(ok, axis=1)]       # the first compatible box in FA order
         best[todo[hit]], src[todo[hit]] = FA[first[hit]], first[hit]
         todo = np.concatenate([rest, todo[~hit]])
     return best, src
+
+
+def _within(a, b, blk, todo, limit) -> np.ndarray:
+    """(todo.size, blk.size): B box todo[j] and A box blk[i] at most sqrt(limit) apart
+    in one view (a, b = the A and B boxes' (u, v, half u, half v) in float32)."""
+    ua, va, hua, hva = a
+    ub, vb, hub, hvb = b
+    gu = np.abs(ua[None, blk] - ub[todo, None])
+    gu -= hua[None, blk]
+    gu -= hub[todo, None]
+    np.maximum(gu, 0, out=gu)
+    gv = np.abs(va[None, blk] - vb[todo, None])
+    gv -= hva[None, blk]
+    gv -= hvb[todo, None]
+    np.maximum(gv, 0, out=gv)
+    gu *= gu
+    gv *= gv
+    gu += gv
+    return gu <= limit
 
 
 def _frame_views(A: np.ndarray, B: np.ndarray, frames):

@@ -275,3 +275,41 @@ def test_a_per_group_box_budget_gives_valid_looser_values():
     # the fine values are within their tolerance of each slot's maximum
     assert np.all(capped["upper"] >= fine["upper"] - 1e-6 * np.abs(fine["upper"]) - 1e-9)
     assert np.all(capped["upper"] >= fine["lower"])
+
+
+@pytest.fixture(scope="module")
+def design42():
+    s = Scenario.paper(T=42.0)
+    return s, solve(s, backend="nlp", starts=2, workers=1)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_cells_pruned_at_the_target_keep_the_bound_above_designs_below_it(design42, threads):
+    # the chain prunes every cell whose best chain is below the target, which lies above
+    # the incumbent; a design between the two (here the NLP's, with the incumbent set 5 %
+    # below it) passes through pruned cells, and the bound must still be above it. Two
+    # threads (the DP's passes and the cells' values side by side) give the same bound.
+    from nlpsec.bound import _lambda_ceiling, _Slots
+    from nlpsec.chain import ChainRelaxation, design_lambda
+
+    s, sol = design42
+    lam = design_lambda(s, sol.trajectory, lam_hi=_lambda_ceiling(_Slots.of(s, 1e-6)))
+    c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=1e-3, threads=threads)
+    st = c.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, time_limit=60.0)
+    assert st.reason == "target" and c.pruned > 0
+    assert sol.aesr <= st.value <= 1.003 * sol.aesr
+    # refined on (target 0: until no cell is left), the bound stays above the design:
+    # once its cells are pruned it rests on the largest chain pruned
+    again = c.refine(0.95 * sol.aesr, target=0.0, time_limit=5.0)
+    assert again.value >= sol.aesr
+    if threads == 2:
+        one = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=1e-3, threads=1)
+        assert one.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, time_limit=60.0).value == st.value
+
+
+@pytest.mark.parametrize("value", [0, -1, 1.5, True])
+def test_chain_threads_must_be_a_positive_integer(value):
+    from nlpsec.chain import ChainRelaxation
+
+    with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+        ChainRelaxation(Scenario.paper(T=42.0), 1.0, threads=value)

@@ -198,7 +198,9 @@ def solve(
         Must be ``"jtpo"``.
     starts, seed, workers, callback :
         The NLP backend's multi-start (its ``starts``, ``seed``, ``workers``; ``callback``
-        receives each of its starts' records and may stop the multi-start).
+        receives each of its starts' records and may stop the multi-start). Unless
+        ``workers`` is 1, the chain relaxation's DP also runs in two threads where this
+        process may use two CPUs.
     init : Solution or (trajectory [m], power [W]), optional
         A feasible design; the result is never worse than it.
     **options
@@ -226,6 +228,7 @@ def solve(
     from .. import upper_bound  # the package facade, imported late
     from ..bound import _lambda_ceiling, _Slots
     from ..chain import ChainRelaxation, design_lambda
+    from ..parallel import default_workers
 
     if scheme_trajectory is not None or scheme != "jtpo":
         raise ValueError(f"backend 'global' certifies the joint problem only: scheme must be 'jtpo', got {scheme!r}")
@@ -359,7 +362,8 @@ def solve(
         # chain's relative value (T = 42 s, L = 400: the chain alone 11.9 s at 1e-4, 9.1 s at 3e-4)
         chain = ChainRelaxation(scenario, lam_chain, feas_tol=bound.params.get("feas_tol", 1e-6),
                                 cell_rtol=max(CELL_TOL_SHARE * tol, 1e-6),
-                                deadline=deadline - CHAIN_RESERVE * limit, along=q0 if inc0 > 0 else None)
+                                deadline=deadline - CHAIN_RESERVE * limit, along=q0 if inc0 > 0 else None,
+                                threads=2 if workers != 1 and default_workers() >= 2 else 1)
         seeded = None   # the chain path last given to Ipopt
         while not closed():
             inc = max(best_value(), 0.0)
