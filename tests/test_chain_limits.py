@@ -43,7 +43,9 @@ def test_stall_rule():
 
 
 def test_global_within_a_short_limit_returns_a_covered_design(paper42):
-    sol = solve(paper42, backend="global", time_limit=3.0)
+    # the pivot search asked for (off by default with the chain on): the first bound gets
+    # half of the 3 s, is cut, and says so
+    sol = solve(paper42, backend="global", time_limit=3.0, bound_options={"pivot_evals": 384})
     assert_valid_solution(sol)
     assert sol.status == "max_iter"         # 0.1 % at T = 42 s is not certified in 3 s
     assert sol.upper_bound >= sol.aesr > 0.0
@@ -65,6 +67,9 @@ def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):
     s = Scenario.paper(T=25.0)        # a short route: the bound and the search are quick
     solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False)
     assert seen["time_limit"] == pytest.approx(4.0)
+    assert "pivot_evals" not in seen                 # the chain off: the pivot search on
+    solve(s, backend="global", time_limit=2.0, starts=2, sca=False)
+    assert seen["pivot_evals"] == 0                  # the chain on: its bound supersedes it
     solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False,
           bound_options={"time_limit": 1.0})
     assert seen["time_limit"] == 1.0

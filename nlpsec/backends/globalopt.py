@@ -216,7 +216,8 @@ def solve(
         Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
         ``seeds`` (default 4): how many of the
         relaxation's best slots seed a start; ``bound_options``: a dict passed to
-        :func:`nlpsec.upper_bound`; ``bound``: a :class:`nlpsec.Bound` already computed
+        :func:`nlpsec.upper_bound` (with the chain on, its pivot search is off unless
+        ``pivot_evals`` is given: the chain's bound supersedes it); ``bound``: a :class:`nlpsec.Bound` already computed
         for this scenario (at the default ``feas_tol``), used as the first bound instead
         of computing it (the harness computes each case's bound once).
 
@@ -255,6 +256,11 @@ def solve(
         if given.params.get("feas_tol", 1e-6) != bound_options.get("feas_tol", 1e-6):
             raise ValueError("bound was computed at another feas_tol than bound_options asks for")
     bound_options.setdefault("time_limit", BOUND_SHARE * limit)
+    if opts["chain"]:
+        # the chain couples the slots along the whole path and ends below the pivot
+        # search's bound wherever that one runs (the paper's T = 30 to 42 s: 0.4-8 %
+        # lower), which costs 4-11 s there; with the chain on, the first bound skips it
+        bound_options.setdefault("pivot_evals", 0)
     bound = given if given is not None else upper_bound(scenario, **bound_options)
     ub = bound.value
     # candidates are checked at the bound's own tolerance, so the bound covers each of them
