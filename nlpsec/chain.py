@@ -26,10 +26,13 @@ because a feasible trajectory passes through one chain of cells (its points lie 
 them) whose values bound its own. Forward values F_n and backward values B_n give, for
 each cell, the best chain through it, F_n + B_n - v_n.
 
-Adaptive refinement: a cell whose best chain is at most a threshold t (from a feasible
-design, the incumbent) is pruned for good, and the bound becomes max(t, best chain over
-the cells left): a trajectory through a pruned cell was bounded by t when the cell was
-pruned (all its cells were still present then), any other one by the final chains.
+Adaptive refinement: a cell whose best chain is at most a threshold t is pruned for
+good, and the bound becomes max(t, best chain over the cells left): a trajectory
+through a pruned cell was bounded by t when the cell was pruned (all its cells were
+still present then), any other one by the final chains. Any t gives a valid bound; t
+lies just below the target the caller asks for (above the incumbent, a feasible
+design's value), so the bound can still reach the target, and the cells whose chains
+lie between the incumbent and the target, most cells late in a run, leave the DP.
 Cells whose best chain is in the top quarter of the remaining slack are split in four
 (a child's value is at most its parent's), so cells become small (against v_max dt)
 only where the path can still go, and stay large elsewhere. Each round's value is a
@@ -157,7 +160,8 @@ class ChainRelaxation:
         motion and long across it (:meth:`_split`). Any frames give a valid bound; the
         default is the identity (boxes in x, y, split in four).
     threads : int
-        Threads of the chain DP (2: its forward and backward passes side by side).
+        1, or 2: the chain DP's forward and backward passes side by side, and the new
+        cells' branch and bound in two halves (the same values as with 1).
     """
 
     def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = 1e-6,
@@ -568,7 +572,8 @@ _EXECUTOR: ThreadPoolExecutor | None = None
 
 
 def _executor() -> ThreadPoolExecutor:
-    """One thread for the chain DP's backward pass, started on first use."""
+    """One thread beside the caller's, started on first use: the chain DP's backward
+    pass, and half of the new cells' branch and bound (``threads=2``)."""
     global _EXECUTOR
     if _EXECUTOR is None:
         _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="nlpsec-chain")
