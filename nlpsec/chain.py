@@ -66,6 +66,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -161,7 +162,8 @@ class ChainRelaxation:
         default is the identity (boxes in x, y, split in four).
     threads : int
         1, or 2: the chain DP's forward and backward passes side by side, and the new
-        cells' branch and bound in two halves (the same values as with 1).
+        cells' branch and bound in two halves (the same values as with 1, unless
+        ``deadline`` cuts a branch and bound, which depends on timing either way).
     """
 
     def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = 1e-6,
@@ -418,7 +420,8 @@ class ChainRelaxation:
                max_cells: int = MAX_CELLS, useful_below: float | None = None,
                horizon: float | None = None) -> ChainState:
         """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
-        spent; ``incumbent`` is the AESR of a feasible design (the pruning threshold).
+        spent; ``incumbent`` is the AESR of a feasible design (where the slack that the
+        splits share out starts).
 
         ``useful_below``: a bound already known (e.g. :func:`nlpsec.upper_bound`'s). The
         chain only helps once its own bound is below it, so the loop also stops when, at
@@ -426,6 +429,10 @@ class ChainRelaxation:
         after ``STALL_AFTER`` seconds of rounds over all calls: its first rounds are not a
         rate). ``horizon`` [s]: the time the caller may still give the chain over all its
         calls (default ``time_limit``), which that rule compares with.
+
+        Cells are pruned at (just below) ``target``: a later call with a lower target
+        cannot get below that one (its cells are gone; the bound stays valid). The
+        global backend's targets only rise with its incumbent.
 
         Returns the state after the last round (its ``value`` is the best bound so far)."""
         t0 = time.perf_counter()
@@ -578,6 +585,17 @@ def _executor() -> ThreadPoolExecutor:
     if _EXECUTOR is None:
         _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="nlpsec-chain")
     return _EXECUTOR
+
+
+def _forget_executor() -> None:
+    # a forked child has the executor but not its thread (fork copies only the calling
+    # thread): it would wait on it for ever, so the child starts its own
+    global _EXECUTOR
+    _EXECUTOR = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_executor)
 
 
 def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int = 2001,

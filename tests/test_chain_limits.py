@@ -318,3 +318,35 @@ def test_chain_threads_must_be_a_positive_integer(value):
 
     with pytest.raises(ValueError, match="threads must be an integer >= 1"):
         ChainRelaxation(Scenario.paper(T=42.0), 1.0, threads=value)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
+def test_a_forked_child_runs_a_threaded_chain(monkeypatch):
+    # the chain's thread lives in a module-level executor; fork copies the executor but
+    # not its thread, so a child that used it would wait for ever (multiprocessing forks
+    # by default on Linux before Python 3.14). The child gets a fresh executor.
+    import multiprocessing
+    import warnings
+
+    from nlpsec import chain
+
+    monkeypatch.setattr(chain, "THREAD_CELLS", 64)    # the threaded path on a small chain
+    s = Scenario.paper(T=25.0)
+    lam = upper_bound(s, pivot_evals=0).lam
+
+    def run():
+        return chain.ChainRelaxation(s, lam, threads=2).refine(0.0, target=0.0, time_limit=1.0).rounds
+
+    assert run() >= 1 and chain._EXECUTOR is not None       # the parent's thread exists
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)   # fork with a thread alive
+        p = ctx.Process(target=lambda: q.put(run()))
+        p.start()
+    p.join(60)
+    hung = p.is_alive()
+    if hung:
+        p.kill()
+        p.join()
+    assert not hung and p.exitcode == 0 and q.get(timeout=5) >= 1
