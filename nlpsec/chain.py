@@ -104,7 +104,8 @@ SPLIT_RATIO = 2.0
 #: cell shrunk to a sliver where no feasible point is found would cost without end).
 #: Small: the chain's own splits refine a cell where its value matters, and its DP is
 #: what they cost (the paper's six turning cases, T = 40 and 42 s, the chain alone to
-#: 0.1 %: 57 s in all at 20, 80 s at 2000).
+#: 0.1 % as in benchmarks/bench_chain.py but from the global backend's designs, the
+#: other changes of this commit not yet made: 57 s in all at 20, 80 s at 2000).
 BOXES_PER_CELL: int | None = 20
 #: Cells are pruned where their best chain is below the target less this fraction of the
 #: gap between target and incumbent (so that the pruned cells never hold the bound above
