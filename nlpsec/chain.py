@@ -311,17 +311,19 @@ class ChainRelaxation:
             out[k] = np.where(np.isnan(v), np.inf, v)
             return bb["boxes"]
 
-        parts = [np.arange(a, min(a + chunk, slot.size)) for a in range(0, slot.size, chunk)]
-        if self.threads > 1 and slot.size >= THREAD_CELLS:
-            # two halves side by side (each cell's value is its own branch and bound)
-            parts = [p for h in np.array_split(np.arange(slot.size), 2)
-                     for p in np.array_split(h, -(-h.size // chunk))]
-            half = len(parts) // 2
-            other = _executor().submit(lambda: sum(value(k) for k in parts[half:]))
-            self.boxes += sum(value(k) for k in parts[:half]) + other.result()
-        else:
-            self.boxes += sum(value(k) for k in parts)
+        def run(idx):
+            return sum(value(idx[a:a + chunk]) for a in range(0, idx.size, chunk))
+
+        # in two threads, two halves side by side (each cell's value is its own branch and bound)
+        every = np.arange(slot.size)
+        threaded = self._threaded(slot.size)
+        one, two = np.array_split(every, 2) if threaded else (every, every[:0])
+        self.boxes += sum(_side_by_side(threaded, lambda: run(one), lambda: run(two)))
         return out
+
+    def _threaded(self, cells: int) -> bool:
+        """Whether work on this many cells runs in two threads."""
+        return self.threads > 1 and cells >= THREAD_CELLS
 
     def _drop(self, mask: np.ndarray) -> None:
         keep = ~mask
@@ -369,13 +371,7 @@ class ChainRelaxation:
         # the two passes are independent: with a second core, the backward one runs in a
         # thread beside the forward one (numpy releases the GIL in the pair arrays' loops;
         # measured at 141k cells on the paper's T = 40 s: 3.94 s one after the other, 2.50 s)
-        if self.threads > 1 and self.slot.size >= THREAD_CELLS:
-            back = _executor().submit(backward)
-            forward()
-            back.result()
-        else:
-            forward()
-            backward()
+        _side_by_side(self._threaded(self.slot.size), forward, backward)
         last_slot = slice(starts[last], starts[last + 1])
         total = float(np.max(F[last_slot], initial=-np.inf))
         path = None
@@ -586,6 +582,16 @@ def _executor() -> ThreadPoolExecutor:
     if _EXECUTOR is None:
         _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="nlpsec-chain")
     return _EXECUTOR
+
+
+def _side_by_side(threaded: bool, first, second) -> tuple:
+    """(first(), second()): with ``threaded``, second runs in the chain's thread while
+    first runs in the caller's; else one after the other. An exception of either
+    propagates."""
+    if not threaded:
+        return first(), second()
+    other = _executor().submit(second)
+    return first(), other.result()
 
 
 def _forget_executor() -> None:

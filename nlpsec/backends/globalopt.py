@@ -258,7 +258,7 @@ def solve(
     bound_options.setdefault("time_limit", BOUND_SHARE * limit)
     if opts["chain"]:
         # the chain couples the slots along the whole path and ends below the pivot
-        # search's bound wherever that one runs (the paper's T = 30 to 42 s: 0.4-8 %
+        # search's bound wherever that one runs (the paper's T = 30 to 42 s: 0.4-8.5 %
         # lower), which costs 4-11 s there; with the chain on, the first bound skips it
         bound_options.setdefault("pivot_evals", 0)
     bound = given if given is not None else upper_bound(scenario, **bound_options)
