@@ -168,6 +168,53 @@ def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
     return (1 - hi) * path + hi * anchor
 
 
+def project_path(scenario: Scenario, path) -> np.ndarray | None:
+    """The trajectory nearest ``path`` [m] (least squares over all slots) with
+    q[1] = q_start, q[N] = q_end and every move at most (1 - 1e-7) v_max dt: a convex
+    QP with one second-order cone per move, solved by Clarabel. None if it fails.
+
+    Why not :func:`_feasible_blend`: the chain's best path moves up to about (1 + 1e-3)
+    v_max dt, and when the anchor flies at full speed too, every blend but the anchor
+    itself is too fast. Measured on the geometry study's geometry 47 (seed 0, T = 50 s,
+    L = 400): the blend gave 0.004469 (the anchor's value), this projection of the same
+    path 0.004623, 0.5 % below the chain's bound there."""
+    import clarabel
+    import scipy.sparse as sp
+
+    s = scenario
+    p = np.array(path, dtype=float)
+    p[0], p[-1] = s.q_start, s.q_end
+    N, D = p.shape[0], s.v_max * s.dt
+    if N < 2:
+        return p
+    # unknowns u = (q - p) / D, interleaved (x, y) per slot; Clarabel's form A u + z = b
+    n2 = 2 * N
+    rows_eq = sp.csc_matrix((np.ones(4), ([0, 1, 2, 3], [0, 1, n2 - 2, n2 - 1])), shape=(4, n2))
+    m = N - 1
+    r, c, v = [], [], []
+    for axis in (0, 1):   # z = (1, d + u[n+1] - u[n]): rows 3k+1+axis
+        row = 3 * np.arange(m) + 1 + axis
+        r += [row, row]
+        c += [2 * np.arange(1, N) + axis, 2 * np.arange(m) + axis]
+        v += [-np.ones(m), np.ones(m)]
+    A_soc = sp.csc_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(3 * m, n2))
+    b_soc = np.zeros(3 * m)
+    b_soc[0::3] = 1.0 - 1e-7
+    d = np.diff(p, axis=0) / D
+    b_soc[1::3], b_soc[2::3] = d[:, 0], d[:, 1]
+    A = sp.vstack([rows_eq, A_soc]).tocsc()
+    b = np.concatenate([np.zeros(4), b_soc])
+    cones = [clarabel.ZeroConeT(4)] + [clarabel.SecondOrderConeT(3)] * m
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    sol = clarabel.DefaultSolver(sp.identity(n2, format="csc") * 2.0, np.zeros(n2), A, b, cones, settings).solve()
+    if str(sol.status) not in ("Solved", "SolverStatus.Solved"):
+        return None
+    q = p + D * np.asarray(sol.x).reshape(N, 2)
+    q[0], q[-1] = s.q_start, s.q_end
+    return q if np.all(np.isfinite(q)) else None
+
+
 def _solve_nlp(scenario: Scenario, **kwargs) -> Solution:
     """The NLP backend through the package facade (its public contract)."""
     from .. import solve as facade
@@ -390,8 +437,9 @@ def solve(
             if (path is not None and (seeded is None or not np.array_equal(path, seeded))
                     and not closed() and fits()):
                 seeded = path
-                anchor = max(cands, key=lambda c: c[0])[1]
-                q = _feasible_blend(scenario, path, anchor)
+                q = project_path(scenario, path)
+                if q is None or not check_feasible(scenario, q, np.zeros(scenario.N), tol=feas_tol).ok:
+                    q = _feasible_blend(scenario, path, max(cands, key=lambda c: c[0])[1])
                 if q is not None:
                     refine_from(q, budget_power(scenario, q), "chain path")
             if chain_state.reason != "time" or chain.rounds == rounds:
