@@ -45,6 +45,23 @@ compatible when their boxes are at most k v_max dt apart, k the number of moves 
 them: a relaxation (the idle slots' own sets are dropped), so still a valid bound, with
 the cells spent where the value is.
 
+Skippable slots: where the positive rate is confined to a small region (tiny optima on
+random geometries), most cells of the slots near it are zero cells (worth at most
+``IDLE_VALUE``), and their best chains equal the best chain: they were split round after
+round (the geometry study's geometry 47, seed 0, T = 50 s, L = 400: 194,000 of 206,000
+cells, 62,000 of them in one slot with no positive cell left, the bound stalled 6 % above
+the design). A slot that is at least ``ZERO_SHARE`` zero cells becomes skippable: its
+zero cells leave the DP for good, and a chain may jump over it, from a cell of slot n to
+one of slot m when their boxes are at most (m - n) v_max dt apart, adding ``IDLE_VALUE``
+per skippable slot. A trajectory whose point in slot j lies in a dropped zero cell is
+then covered by the chain of its other points (it earns at most ``IDLE_VALUE`` there, and
+its points in slots n and m are at most (m - n) v_max dt apart); a chain must still visit
+a cell of every other slot, may start in the first slot after which only skippable ones
+lie before it, and end likewise. The predecessors of a slot are then all slots back to
+the last kept one (a chain DP over those pairs; none more where no slot is skippable).
+Measured there, the global backend with a 30 s limit and the same design (0.004469):
+chain bound 0.004648 instead of 0.004776, with 108,000 cells instead of 206,000.
+
 Frames along the motion: a move between two cells of size h can be longer than
 v_max dt by about h, and the bound pays that slack in every move of a path that must
 turn (T = 25 s: the best chain's moves were 10.1-10.2 m for v_max dt = 10 m). Only the
@@ -114,6 +131,12 @@ PRUNE_MARGIN = 1e-3
 #: The chain DP runs its two passes in two threads from this many cells on (below, a
 #: thread's start costs more than it saves).
 THREAD_CELLS = 5000
+#: A slot whose cells are at least this share zero cells (worth at most ``IDLE_VALUE``)
+#: becomes skippable: its zero cells leave the chain, which may jump over the slot.
+ZERO_SHARE = 0.5
+#: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
+#: cell worth splitting is at ``min_size``.
+MIN_SIZE_FLOOR = 1e-4
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
 MAX_CELLS = 400_000
 
@@ -227,6 +250,9 @@ class ChainRelaxation:
         self.idle_sum = float(np.sum(np.maximum(top[idle], 0.0)))
         self.active = np.flatnonzero(~idle & (top > -np.inf))
         self._drop(idle[self.slot])
+        # skippable slots (module docstring): a chain may jump over them
+        self.skip = np.zeros(N, dtype=bool)
+        self._skip_zero_cells()
 
     # ---- pieces --------------------------------------------------------------
     def _frames(self, along) -> None:
@@ -329,12 +355,31 @@ class ChainRelaxation:
         keep = ~mask
         self.cells, self.slot, self.value = self.cells[keep], self.slot[keep], self.value[keep]
 
+    def _skip_zero_cells(self) -> None:
+        """Make the active slots that are mostly zero cells skippable, and drop the zero
+        cells of every skippable slot (a chain jumps over the slot where a trajectory
+        lies in one of them; each skippable slot adds ``IDLE_VALUE`` to every chain);
+        a skippable slot left without cells leaves the DP like an idle one."""
+        N = self.s.N
+        zero = self.value <= IDLE_VALUE
+        count = np.bincount(self.slot, minlength=N)
+        zeros = np.bincount(self.slot[zero], minlength=N)
+        newly = np.zeros(N, dtype=bool)
+        newly[self.active] = (zeros[self.active] > 0) & (zeros[self.active] >= ZERO_SHARE * count[self.active])
+        self.skip |= newly
+        drop = zero & self.skip[self.slot]
+        if np.any(drop):
+            self._dp = None
+            self._drop(drop)
+            count = np.bincount(self.slot, minlength=N)
+            self.active = self.active[~self.skip[self.active] | (count[self.active] > 0)]
+
     def _chains(self):
         """Forward and backward chain values per cell, and the best chain's cells."""
         N = self.s.N
         act = self.active
-        if act.size == 0:   # every slot idle: the chain sum is the idle constant
-            return self.idle_sum, np.zeros(0), None
+        if act.size == 0:   # every slot idle or skipped: the chain sum is their constant
+            return self.idle_sum + IDLE_VALUE * np.count_nonzero(self.skip), np.zeros(0), None
         order = np.argsort(self.slot, kind="stable")
         self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
         starts = np.searchsorted(self.slot, np.arange(N + 1))
@@ -347,51 +392,75 @@ class ChainRelaxation:
 
         F = np.full(self.slot.size, -np.inf)
         Bk = np.full(self.slot.size, -np.inf)
-        first, last = act[0], act[-1]
         arg = np.full(self.slot.size, -1)
+        K = act.size
+        # a chain visits a cell in every kept slot and may jump over skippable ones: the
+        # predecessors of active slot k are those back to the last kept one (all of them,
+        # and the start, if none is kept before k); the successors likewise
+        kept = np.r_[-1, np.flatnonzero(~self.skip[act]), K]
+        last_kept = kept[np.searchsorted(kept, np.arange(K), side="left") - 1]   # the last kept < k, or -1
+        next_kept = kept[np.searchsorted(kept, np.arange(K), side="right")]      # the first kept > k, or K
+
+        def best_of(k, others, values, open_end):
+            """For each cell of active slot k: the largest value over the compatible cells
+            of the active slots ``others`` (nearest first), and that cell's index (-1 if
+            none); at least 0 (index -1) if ``open_end`` (the chain may start or end here)."""
+            m = act[k]
+            b0, b1 = starts[m], starts[m + 1]
+            best = np.full(b1 - b0, 0.0 if open_end else -np.inf)
+            src = np.full(b1 - b0, -1)
+            for i, j in enumerate(others):
+                n = act[j]
+                a0, a1 = starts[n], starts[n + 1]
+                # a jump only serves the cells it can still raise: most cells have their
+                # best from the nearest slot, and the others leave at once
+                got, at = _max_compatible(self.cells[a0:a1], values[a0:a1], self.cells[b0:b1],
+                                          reach2(min(n, m), max(n, m)), frames=self._pair_frames(n, m),
+                                          floor=best if (i or open_end) else None)
+                better = got > best
+                best[better], src[better] = got[better], a0 + at[better]
+            return best, src
 
         def forward():
-            F[starts[first]:starts[first + 1]] = self.value[starts[first]:starts[first + 1]]
-            for n, m in pairwise(act):
-                a0, b0, b1 = starts[n], starts[m], starts[m + 1]
-                prev, src = _max_compatible(cells_of(n), F[a0:starts[n + 1]], cells_of(m), reach2(n, m),
-                                            frames=self._pair_frames(n, m))
-                F[b0:b1] = self.value[b0:b1] + prev
-                arg[b0:b1] = np.where(src >= 0, a0 + src, -1)
+            for k in range(K):
+                m = act[k]
+                b0, b1 = starts[m], starts[m + 1]
+                best, src = best_of(k, range(k - 1, max(last_kept[k], 0) - 1, -1), F, last_kept[k] < 0)
+                F[b0:b1] = self.value[b0:b1] + best
+                arg[b0:b1] = src
 
         def backward():
-            Bk[starts[last]:starts[last + 1]] = self.value[starts[last]:starts[last + 1]]
-            for k in range(act.size - 2, -1, -1):
-                n, m = act[k], act[k + 1]
-                a0, a1, b0 = starts[n], starts[n + 1], starts[m]
-                nxt, _ = _max_compatible(cells_of(m), Bk[b0:starts[m + 1]], cells_of(n), reach2(n, m),
-                                         frames=self._pair_frames(m, n))
-                Bk[a0:a1] = self.value[a0:a1] + nxt
+            for k in range(K - 1, -1, -1):
+                n = act[k]
+                a0, a1 = starts[n], starts[n + 1]
+                best, _ = best_of(k, range(k + 1, min(next_kept[k], K - 1) + 1), Bk, next_kept[k] >= K)
+                Bk[a0:a1] = self.value[a0:a1] + best
 
         # the two passes are independent: with a second core, the backward one runs in a
         # thread beside the forward one (numpy releases the GIL in the pair arrays' loops;
         # measured at 141k cells on the paper's T = 40 s: 3.94 s one after the other, 2.50 s)
         _side_by_side(self._threaded(self.slot.size), forward, backward)
-        last_slot = slice(starts[last], starts[last + 1])
-        total = float(np.max(F[last_slot], initial=-np.inf))
+        ends = np.concatenate([np.arange(starts[act[k]], starts[act[k] + 1]) for k in range(K) if next_kept[k] >= K])
+        total = float(np.max(F[ends], initial=-np.inf))
         path = None
         if math.isfinite(total):
-            k = starts[last] + int(np.argmax(F[last_slot]))
+            k = int(ends[np.argmax(F[ends])])
             idx = [k]
-            for _ in range(act.size - 1):
+            while arg[k] >= 0:
                 k = arg[k]
                 idx.append(k)
             idx = np.asarray(idx[::-1])
             c = self.cells[idx]
             gx, gy = self._to_global(self.slot[idx], 0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3]))
-            # the idle slots' points: straight between their neighbours (and the ends)
-            at = np.r_[0, act, N - 1]
+            # the other slots' points: straight between the chain's cells (and the ends)
+            at = np.r_[0, self.slot[idx], N - 1]
             pts = np.vstack([self.scenario.q_start, np.column_stack([gx, gy]), self.scenario.q_end])
             n = np.arange(N)
             path = np.column_stack([np.interp(n, at, pts[:, 0]), np.interp(n, at, pts[:, 1])])
-        through = F + Bk - self.value + self.idle_sum
+        const = self.idle_sum + IDLE_VALUE * np.count_nonzero(self.skip)
+        through = F + Bk - self.value + const
         through = np.where(np.isfinite(self.value), through, np.where(self.value > 0, np.inf, -np.inf))
-        return total + self.idle_sum, through, path
+        return total + const, through, path
 
     def _pair_frames(self, n: int, m: int):
         """(cos, sin) of slots n and m (the boxes' frames), or None when both are the identity."""
@@ -510,9 +579,16 @@ class ChainRelaxation:
             split = (through >= cut) & (size > self.min_size)
             if np.count_nonzero(split) == 0:
                 split = (through > thr) & (size > self.min_size)
-                if np.count_nonzero(split) == 0:
-                    reason = "no split"
-                    break
+            while np.count_nonzero(split) == 0 and self.min_size > MIN_SIZE_FLOOR:
+                # every cell that matters is at the smallest size: go smaller. Tiny optima
+                # at the edge of reach need it (the geometry study's geometry 47, seed 0,
+                # T = 50 s, L = 400: the rate changes by about 1 of its own value per metre,
+                # and the chain stopped at 0.02 m cells 0.5 % above the design)
+                self.min_size = max(self.min_size / 4.0, MIN_SIZE_FLOOR)
+                split = (through >= cut) & (size > self.min_size)
+            if np.count_nonzero(split) == 0:
+                reason = "no split"
+                break
             budget = min(max_cells - self.cells.shape[0], 3 * MAX_SPLITS_PER_ROUND)
             if 3 * np.count_nonzero(split) > budget:
                 # keep to the budget (and each round short): the cells with the best chains first
@@ -570,6 +646,7 @@ class ChainRelaxation:
         self.slot = np.concatenate([self.slot, kslot])
         self.value = np.concatenate([self.value, kval])
         self._drop(np.isneginf(self.value))   # certified empty
+        self._skip_zero_cells()
 
 
 _EXECUTOR: ThreadPoolExecutor | None = None
@@ -670,7 +747,7 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
 
 
 def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
-                    work: int = 750_000, frames=None) -> tuple[np.ndarray, np.ndarray]:
+                    work: int = 750_000, frames=None, floor=None) -> tuple[np.ndarray, np.ndarray]:
     """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
     at most sqrt(reach2) from it (-inf if none) and that i (-1 if none). The reach is
     widened by 4e-6 of the boxes' scale (see below): never a compatible pair less.
@@ -685,6 +762,10 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     rotated by those angles. The distance between two boxes is then bounded below by
     the distance of their projections on either frame's axes (projection shortens every
     distance), the larger of the two; in one frame that is the exact distance.
+
+    ``floor`` (one value per B box, optional): B[j] is left as soon as no A box above
+    floor[j] remains (its result is then the best found so far, possibly -inf): exact
+    wherever the caller keeps the larger of the result and floor[j].
     """
     best = np.full(B.shape[0], -np.inf)
     src = np.full(B.shape[0], -1)
@@ -707,6 +788,10 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     todo = np.arange(B.shape[0])
     k = 0
     while todo.size and k < order.size:
+        if floor is not None:
+            todo = todo[floor[todo] < FA[order[k]]]   # the A boxes left cannot beat floor
+            if not todo.size:
+                break
         blk = order[k:k + max(16, work // todo.size)]
         k += blk.size
         # the B boxes out of reach of the block's bounding box skip the block (the best A

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from conftest import REFERENCE, assert_valid_solution, random_designs
 
-from nlpsec import Scenario, aesr, solve, upper_bound
-from nlpsec.chain import _stalled
+from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
+from nlpsec.chain import IDLE_VALUE, _stalled
+from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 
 
 def test_a_cut_bound_is_valid_and_says_so(paper42):
@@ -248,8 +249,15 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
     c = ChainRelaxation(s, b.lam, along=along)
     assert c.rotated
     st = c.refine(0.0, target=0.0, time_limit=3.0)   # no pruning: every cell stays
-    # every point of every design lies in a cell of its slot (in that slot's frame)
+    # every point of every design lies in a cell of its slot (in that slot's frame), or,
+    # in a skippable slot, where no power earns more than IDLE_VALUE (a zero cell, dropped)
+    grid = np.linspace(0.0, s.p_max, 401)
     for q, _ in designs[:10]:
+        db, de = distances_sq(s, q)
+        g = np.max(np.nan_to_num(rate_bracket(s.xi0 * grid[None, :] / db[:, None],
+                                              s.xi0 * grid[None, :] / de[:, None],
+                                              *dispersion_coefficients(s)), nan=0.0) - b.lam * grid, axis=1)
+        assert np.all(g[np.setdiff1d(np.arange(s.N), c.active)] <= IDLE_VALUE)   # idle or skipped
         for n in c.active:
             u = c.cos[n] * q[n, 0] + c.sin[n] * q[n, 1]
             v = -c.sin[n] * q[n, 0] + c.cos[n] * q[n, 1]
@@ -257,7 +265,7 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
             tol = 1e-9 * (1 + abs(u) + abs(v))
             inside = ((cells[:, 0] - tol <= u) & (u <= cells[:, 1] + tol)
                       & (cells[:, 2] - tol <= v) & (v <= cells[:, 3] + tol))
-            assert inside.any(), (n, q[n])
+            assert inside.any() or (c.skip[n] and g[n] <= IDLE_VALUE), (n, q[n], g[n])
     best = max(aesr(s, q, p) for q, p in designs)
     ref = solve(s, backend="nlp", starts=2, workers=1)
     assert st.value >= max(best, ref.aesr) and math.isfinite(st.value)
@@ -350,3 +358,108 @@ def test_a_forked_child_runs_a_threaded_chain(monkeypatch):
         p.kill()
         p.join()
     assert not hung and p.exitcode == 0 and q.get(timeout=5) >= 1
+
+
+# a tiny optimum at the edge of reach (the geometry study's geometry 47, seed 0): the
+# positive rate lies in a small region near slots 7-12, so most cells are zero cells
+TINY50 = dict(T=50.0, L=400, bob=(-239.8, -320.6), eve=(351.5, -307.1), q_start=(38.5, -261.9),
+              q_end=(68.0, 202.4))
+
+
+def _lagrangian_values(s, lam, trajectories):
+    """(1 - eps_b) [λ P_bar + mean_n g(q_n)] at each trajectory (g on a power grid: a
+    value the chain must bound, since it bounds the maximum over powers)."""
+    grid = np.linspace(0.0, s.p_max, 801)
+    out = []
+    for q in trajectories:
+        db, de = distances_sq(s, q)
+        R = np.nan_to_num(rate_bracket(s.xi0 * grid[None, :] / db[:, None], s.xi0 * grid[None, :] / de[:, None],
+                                       *dispersion_coefficients(s)), nan=0.0)
+        g = np.maximum(np.max(R - lam * grid, axis=1), 0.0)
+        out.append((1 - s.eps_bob) * (lam * s.p_avg + np.mean(g)))
+    return np.asarray(out)
+
+
+def test_skippable_slots_keep_every_trajectory_below_the_chain():
+    # zero cells leave the DP and chains jump over their slots; every feasible trajectory,
+    # including those through the dropped zero cells, must stay below the chain's bound.
+    # Trajectories: the chain's own best paths and random perturbations of them, made
+    # feasible by project_path, so that they run through the positive region and beside it
+    from nlpsec.backends.globalopt import project_path
+    from nlpsec.chain import ChainRelaxation
+
+    s = Scenario.paper(**TINY50)
+    rng = np.random.default_rng(5)
+    chain = ChainRelaxation(s, 0.0)
+    paths = []
+    for _ in range(6):
+        st = chain.refine(0.0, target=0.0, time_limit=1.0)
+        paths.append(st.path)
+    assert chain.skip.any() and st.value > 0
+    trajs = []
+    for p in paths:
+        for scale in (0.0, 0.3, 1.0, 3.0):
+            q = project_path(s, p + rng.normal(0.0, scale, p.shape))
+            assert check_feasible(s, q, np.zeros(s.N)).ok
+            trajs.append(q)
+    values = _lagrangian_values(s, 0.0, trajs)
+    assert np.max(values) > 0.5 * st.value        # the trajectories reach the positive region
+    assert np.all(values <= st.value)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
+    # the DP against the rule it implements, over every pair of cells: a chain visits a
+    # cell of every kept slot, may jump over skippable ones (cells of slots n < m within
+    # (m - n) moves), may start after and end before skippable slots only
+    from nlpsec.bound import _REL
+    from nlpsec.chain import ChainRelaxation
+
+    s = Scenario.paper(**TINY50)
+    rng = np.random.default_rng(seed)
+    chain = ChainRelaxation(s, 0.0)
+    chain.refine(0.0, target=0.0, time_limit=0.3, max_cells=3000)
+    act = chain.active
+    chain.skip[:] = False
+    chain.skip[act[rng.random(act.size) < 0.75]] = True
+    # the skippable slots lose most of their cells (as their zero cells leave) and are
+    # worth little, so that chains must jump, and over several slots
+    skipped = chain.skip[chain.slot]
+    chain._drop(skipped & (rng.random(chain.slot.size) < 0.9))
+    skipped = chain.skip[chain.slot]
+    chain.value = np.where(skipped, rng.uniform(0.0, 0.02, chain.slot.size), rng.uniform(0.0, 1.0, chain.slot.size))
+    chain._dp = None
+    total, through, _ = chain._chains()
+    const = chain.idle_sum + IDLE_VALUE * np.count_nonzero(chain.skip)
+    c, slot, v = chain.cells, chain.slot, chain.value
+    pos = {n: k for k, n in enumerate(act)}
+    kidx = np.array([pos[n] for n in slot])
+    kept = ~chain.skip[act]
+
+    def brute(widen, backward=False):
+        """Best chain value ending (or, backward, starting) at each cell."""
+        order = kidx if not backward else act.size - 1 - kidx     # position along the pass
+        kept_p = kept if not backward else kept[::-1]
+        F = np.full(v.size, -np.inf)
+        for i in np.argsort(order, kind="stable"):
+            k = order[i]
+            best = 0.0 if not kept_p[:k].any() else -np.inf
+            # the slots a chain may come from: earlier ones with no kept slot in between
+            ok_k = np.array([kk < k and not kept_p[kk + 1:k].any() for kk in range(act.size)])
+            j = np.flatnonzero(ok_k[order])
+            gx = np.maximum(np.maximum(c[j, 0] - c[i, 1], c[i, 0] - c[j, 1]), 0.0)
+            gy = np.maximum(np.maximum(c[j, 2] - c[i, 3], c[i, 2] - c[j, 3]), 0.0)
+            reach = np.abs(slot[i] - slot[j]) * chain.s.step_relaxed * (1 + _REL) * widen
+            near = gx * gx + gy * gy <= reach * reach
+            F[i] = v[i] + max(best, np.max(F[j[near]], initial=-np.inf))
+        return F
+
+    def through_and_total(widen):
+        F, Bk = brute(widen), brute(widen, backward=True)
+        ends = np.array([not kept[k + 1:].any() for k in kidx])
+        return F + Bk - v + const, np.max(F[ends]) + const
+
+    assert not chain.rotated and chain.skip[act].any() and (~chain.skip[act]).any()
+    (lo_through, lo_total), (hi_through, hi_total) = through_and_total(1.0), through_and_total(1.0 + 1e-5)
+    assert lo_total - 1e-9 <= total <= hi_total + 1e-9
+    assert np.all(lo_through - 1e-9 <= through) and np.all(through <= hi_through + 1e-9)
