@@ -133,7 +133,10 @@ PRUNE_MARGIN = 1e-3
 THREAD_CELLS = 5000
 #: A slot whose cells are at least this share zero cells (worth at most ``IDLE_VALUE``)
 #: becomes skippable: its zero cells leave the chain, which may jump over the slot.
-ZERO_SHARE = 0.5
+#: High, so that jumps stay short where zero and positive cells mix (the paper's
+#: T = 40 s: slots 9-11 and 28-30 only); at 0.5 as at 0.9 the study's geometries 47 and
+#: 36 (seed 0) are certified.
+ZERO_SHARE = 0.9
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
