@@ -178,7 +178,8 @@ class ChainRelaxation:
     cell_rtol, cell_atol : float
         Tolerances of each cell's branch and bound [relative, bits/channel use].
     min_size : float
-        Cells are not split below this edge [m].
+        Cells are not split below this edge [m] while others are worth splitting; when
+        none is, :meth:`refine` quarters it, down to ``MIN_SIZE_FLOOR``.
     deadline : float, optional
         A ``time.perf_counter()`` value by which the initial cells' branch and bounds stop
         (their values then looser, still valid).
