@@ -460,6 +460,8 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
         return F + Bk - v + const, np.max(F[ends]) + const
 
     assert not chain.rotated and chain.skip[act].any() and (~chain.skip[act]).any()
-    (lo_through, lo_total), (hi_through, hi_total) = through_and_total(1.0), through_and_total(1.0 + 1e-5)
+    # the DP widens the reach by 4e-6 of the boxes' coordinates (float32 rounding): a few
+    # more pairs, never fewer; 1e-3 of a move covers that here
+    (lo_through, lo_total), (hi_through, hi_total) = through_and_total(1.0), through_and_total(1.0 + 1e-3)
     assert lo_total - 1e-9 <= total <= hi_total + 1e-9
     assert np.all(lo_through - 1e-9 <= through) and np.all(through <= hi_through + 1e-9)
