@@ -194,6 +194,11 @@ def test_project_path_returns_the_nearest_feasible_trajectory():
         if scale == 0.0:      # feasible at full speed: moved by the 1e-7 margin per move and
             # by Clarabel's tolerance (measured: 2.5e-4 m on this 40-slot path)
             assert np.max(np.abs(q - line)) < 1e-4 * s.v_max * s.dt
+    # q_start and q_end exactly N - 1 full moves apart (T = 21 s): only the straight
+    # flight is feasible, and the cones' margin must not make the QP infeasible
+    full = Scenario.paper(T=21.0)
+    q = project_path(full, rng.normal(150.0, 5.0, (full.N, 2)))
+    assert q is not None and check_feasible(full, q, np.zeros(full.N)).ok
     stretched = line * 1.001 - np.asarray(s.q_start) * 0.001   # every move 0.1 % too long
     q = project_path(s, stretched)
     assert check_feasible(s, q, np.zeros(s.N)).ok

@@ -170,8 +170,13 @@ def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
 
 def project_path(scenario: Scenario, path) -> np.ndarray | None:
     """The trajectory nearest ``path`` [m] (least squares over all slots) with
-    q[1] = q_start, q[N] = q_end and every move at most (1 - 1e-7) v_max dt: a convex
-    QP with one second-order cone per move, solved by Clarabel. None if it fails.
+    q[1] = q_start, q[N] = q_end and every move at most v_max dt: a convex QP with one
+    second-order cone per move (each given a margin of up to 1e-7 of a move), solved by
+    Clarabel. Returned only if it passes :func:`nlpsec.check_feasible` (Clarabel's
+    tolerance can exceed the margin: a reviewer's far-off paths, 1e4 moves of noise, came
+    back up to 4e-5 too fast); None otherwise, and when Clarabel fails (it reports such
+    far-off paths infeasible). When q_start and q_end are N - 1 full moves apart the
+    straight flight at v_max is the only trajectory, and is returned.
 
     Why not :func:`_feasible_blend`: the chain's best path moves up to about (1 + 1e-3)
     v_max dt, and when the anchor flies at full speed too, every blend but the anchor
@@ -187,6 +192,14 @@ def project_path(scenario: Scenario, path) -> np.ndarray | None:
     N, D = p.shape[0], s.v_max * s.dt
     if N < 2:
         return p
+    # the cones' margin, below the reach's own slack (at exactly full reach the margin
+    # would make the QP infeasible: the straight flight is then the answer)
+    slack = 1.0 - float(np.linalg.norm(np.subtract(s.q_end, s.q_start))) / ((N - 1) * D)
+    if slack <= 1e-9:
+        w = np.linspace(0.0, 1.0, N)[:, None]
+        line = (1.0 - w) * np.asarray(s.q_start, float) + w * np.asarray(s.q_end, float)
+        return line if check_feasible(s, line, np.zeros(N)).ok else None
+    margin = min(1e-7, 0.5 * slack)
     # unknowns u = (q - p) / D, interleaved (x, y) per slot; Clarabel's form A u + z = b
     n2 = 2 * N
     rows_eq = sp.csc_matrix((np.ones(4), ([0, 1, 2, 3], [0, 1, n2 - 2, n2 - 1])), shape=(4, n2))
@@ -199,7 +212,7 @@ def project_path(scenario: Scenario, path) -> np.ndarray | None:
         v += [-np.ones(m), np.ones(m)]
     A_soc = sp.csc_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(3 * m, n2))
     b_soc = np.zeros(3 * m)
-    b_soc[0::3] = 1.0 - 1e-7
+    b_soc[0::3] = 1.0 - margin
     d = np.diff(p, axis=0) / D
     b_soc[1::3], b_soc[2::3] = d[:, 0], d[:, 1]
     A = sp.vstack([rows_eq, A_soc]).tocsc()
@@ -212,7 +225,9 @@ def project_path(scenario: Scenario, path) -> np.ndarray | None:
         return None
     q = p + D * np.asarray(sol.x).reshape(N, 2)
     q[0], q[-1] = s.q_start, s.q_end
-    return q if np.all(np.isfinite(q)) else None
+    if not np.all(np.isfinite(q)) or not check_feasible(s, q, np.zeros(N)).ok:
+        return None
+    return q
 
 
 def _solve_nlp(scenario: Scenario, **kwargs) -> Solution:
