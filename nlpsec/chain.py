@@ -775,17 +775,18 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     src = np.full(B.shape[0], -1)
     order = np.argsort(-FA, kind="stable")
     order = order[FA[order] > -np.inf]          # -inf cannot be a maximum
-    # per box: centre and half extents on each frame's axes (rows: A, B; in A's frame, in B's)
-    # in float32 (half the memory traffic of the pair arrays), coordinates centred on B's
-    # boxes; the reach is widened by far more than float32's rounding of any term, so a
-    # compatible pair is never rejected (the widening: 4e-6 of the geometry's scale; the
-    # rounding of a gap is at most about 8.5e-7 of it: four conversions, three subtractions)
+    # per box: its interval on each frame's axes (lo u, hi u, lo v, hi v; rows: A, B; in A's
+    # frame, in B's) in float32 (half the memory traffic of the pair arrays), computed in
+    # float64 with coordinates centred on B's boxes; the reach is widened by far more than
+    # float32's rounding of any term, so a compatible pair is never rejected (the widening:
+    # 4e-6 of the geometry's scale; the rounding of a gap is at most about 2.4e-7 of it:
+    # two conversions and one subtraction)
     views = []
     scale = math.sqrt(reach2)
     for a, b in _frame_views(A, B, frames):
         ou, ov = (float(np.mean(b[0])), float(np.mean(b[1]))) if B.shape[0] else (0.0, 0.0)
-        a = (a[0] - ou, a[1] - ov, a[2], a[3])
-        b = (b[0] - ou, b[1] - ov, b[2], b[3])
+        a = (a[0] - ou - a[2], a[0] - ou + a[2], a[1] - ov - a[3], a[1] - ov + a[3])
+        b = (b[0] - ou - b[2], b[0] - ou + b[2], b[1] - ov - b[3], b[1] - ov + b[3])
         scale = max(scale, *(float(np.max(np.abs(x), initial=0.0)) for x in (*a, *b)))
         views.append((tuple(x.astype(np.float32) for x in a), tuple(x.astype(np.float32) for x in b)))
     limit = np.float32((math.sqrt(reach2) * (1 + 1e3 * _REL) + 4e-6 * scale) ** 2)
@@ -800,11 +801,9 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
         k += blk.size
         # the B boxes out of reach of the block's bounding box skip the block (the best A
         # boxes lie close together, so most B boxes skip most blocks)
-        (ua, va, hua, hva), (ub, vb, hub, hvb) = views[0]
-        gu = np.maximum(np.maximum(np.min(ua[blk] - hua[blk]) - (ub[todo] + hub[todo]),
-                                   (ub[todo] - hub[todo]) - np.max(ua[blk] + hua[blk])), 0)
-        gv = np.maximum(np.maximum(np.min(va[blk] - hva[blk]) - (vb[todo] + hvb[todo]),
-                                   (vb[todo] - hvb[todo]) - np.max(va[blk] + hva[blk])), 0)
+        (lua, hua, lva, hva), (lub, hub, lvb, hvb) = views[0]
+        gu = np.maximum(np.maximum(np.min(lua[blk]) - hub[todo], lub[todo] - np.max(hua[blk])), 0)
+        gv = np.maximum(np.maximum(np.min(lva[blk]) - hvb[todo], lvb[todo] - np.max(hva[blk])), 0)
         near = gu * gu + gv * gv <= limit
         if not np.any(near):
             continue
@@ -825,16 +824,17 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
 
 def _within(a, b, blk, todo, limit) -> np.ndarray:
     """(todo.size, blk.size): B box todo[j] and A box blk[i] at most sqrt(limit) apart
-    in one view (a, b = the A and B boxes' (u, v, half u, half v) in float32)."""
-    ua, va, hua, hva = a
-    ub, vb, hub, hvb = b
-    gu = np.abs(ua[None, blk] - ub[todo, None])
-    gu -= hua[None, blk]
-    gu -= hub[todo, None]
+    in one view (a, b = the A and B boxes' intervals (lo u, hi u, lo v, hi v) in float32):
+    the gap on each axis is max(lo_A - hi_B, lo_B - hi_A, 0)."""
+    lua, hua, lva, hva = a
+    lub, hub, lvb, hvb = b
+    gu = lua[None, blk] - hub[todo, None]
+    t = lub[todo, None] - hua[None, blk]
+    np.maximum(gu, t, out=gu)
     np.maximum(gu, 0, out=gu)
-    gv = np.abs(va[None, blk] - vb[todo, None])
-    gv -= hva[None, blk]
-    gv -= hvb[todo, None]
+    gv = lva[None, blk] - hvb[todo, None]
+    np.subtract(lvb[todo, None], hva[None, blk], out=t)
+    np.maximum(gv, t, out=gv)
     np.maximum(gv, 0, out=gv)
     gu *= gu
     gv *= gv
