@@ -665,7 +665,7 @@ def _branch_and_bound(s: _Slots, lam: float, g_slot, *, rtol: float, atol: float
             "boxes": examined, "closed": closed}
 
 
-def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1, bound=None):
+def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1, bound=_box_bound):
     """Each box bisected along the variable that loosens its bound most: P when the
     bound with only P's width left exceeds the one with only q's, else q's wider axis.
     Returns the children's (x0, x1, y0, y1, p0, p1), first halves then second halves.
@@ -680,8 +680,8 @@ def _bisect(s: _Slots, lam: float, slot, x0, x1, y0, y1, p0, p1, bound=None):
     paper's six turning cases (T = 40 and 42 s), the chain alone to 0.1 % took 48 s in
     all against 57 s, to the same bounds."""
     xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
-    both = (bound or _box_bound)(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
-                      np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
+    both = bound(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
+                 np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
     u_p, u_q = both[:np.size(x0)], both[np.size(x0):]
     split_p = u_p > u_q
     split_x = ~split_p & (x1 - x0 >= y1 - y0)

@@ -87,7 +87,6 @@ import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from itertools import pairwise
 
 import numpy as np
 
@@ -382,17 +381,16 @@ class ChainRelaxation:
         """Forward and backward chain values per cell, and the best chain's cells."""
         N = self.s.N
         act = self.active
-        if act.size == 0:   # every slot idle or skipped: the chain sum is their constant
-            return self.idle_sum + IDLE_VALUE * np.count_nonzero(self.skip), np.zeros(0), None
+        # the idle slots' largest values and IDLE_VALUE per skippable slot, in every chain
+        const = self.idle_sum + IDLE_VALUE * np.count_nonzero(self.skip)
+        if act.size == 0:   # every slot idle or skipped: the chain sum is that constant
+            return const, np.zeros(0), None
         order = np.argsort(self.slot, kind="stable")
         self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
         starts = np.searchsorted(self.slot, np.arange(N + 1))
 
-        def cells_of(n):
-            return self.cells[starts[n]:starts[n + 1]]
-
-        def reach2(n, m):   # m - n moves
-            return ((m - n) * self.s.step_relaxed * (1 + _REL)) ** 2
+        def reach2(moves):
+            return (moves * self.s.step_relaxed * (1 + _REL)) ** 2
 
         F = np.full(self.slot.size, -np.inf)
         Bk = np.full(self.slot.size, -np.inf)
@@ -419,7 +417,7 @@ class ChainRelaxation:
                 # a jump only serves the cells it can still raise: most cells have their
                 # best from the nearest slot, and the others leave at once
                 got, at = _max_compatible(self.cells[a0:a1], values[a0:a1], self.cells[b0:b1],
-                                          reach2(min(n, m), max(n, m)), frames=self._pair_frames(n, m),
+                                          reach2(abs(m - n)), frames=self._pair_frames(n, m),
                                           floor=best if (i or open_end) else None)
                 better = got > best
                 best[better], src[better] = got[better], a0 + at[better]
@@ -461,7 +459,6 @@ class ChainRelaxation:
             pts = np.vstack([self.scenario.q_start, np.column_stack([gx, gy]), self.scenario.q_end])
             n = np.arange(N)
             path = np.column_stack([np.interp(n, at, pts[:, 0]), np.interp(n, at, pts[:, 1])])
-        const = self.idle_sum + IDLE_VALUE * np.count_nonzero(self.skip)
         through = F + Bk - self.value + const
         through = np.where(np.isfinite(self.value), through, np.where(self.value > 0, np.inf, -np.inf))
         return total + const, through, path

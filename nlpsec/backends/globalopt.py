@@ -43,7 +43,7 @@ from ..model import aesr as exact_aesr
 from ..model import check_feasible, secrecy_rates
 from ..scenario import Scenario
 from ..solution import Solution
-from ..trajectories import line_segment
+from ..trajectories import along_polyline, line_segment
 from ._common import check_init, merge_options
 
 __all__ = ["solve", "via_point_design", "budget_power", "dual_pruned_power"]
@@ -168,11 +168,11 @@ def _feasible_blend(scenario: Scenario, path: np.ndarray, anchor: np.ndarray):
     return (1 - hi) * path + hi * anchor
 
 
-def project_path(scenario: Scenario, path) -> np.ndarray | None:
+def project_path(scenario: Scenario, path, tol: float = 1e-6) -> np.ndarray | None:
     """The trajectory nearest ``path`` [m] (least squares over all slots) with
     q[1] = q_start, q[N] = q_end and every move at most v_max dt: a convex QP with one
     second-order cone per move (each given a margin of up to 1e-7 of a move), solved by
-    Clarabel. Returned only if it passes :func:`nlpsec.check_feasible` (Clarabel's
+    Clarabel. Returned only if it passes :func:`nlpsec.check_feasible` at ``tol`` (Clarabel's
     tolerance can exceed the margin: a reviewer's far-off paths, 1e4 moves of noise, came
     back up to 4e-5 too fast); None otherwise, and when Clarabel fails (it reports such
     far-off paths infeasible). When q_start and q_end are N - 1 full moves apart the
@@ -189,16 +189,16 @@ def project_path(scenario: Scenario, path) -> np.ndarray | None:
     s = scenario
     p = np.array(path, dtype=float)
     p[0], p[-1] = s.q_start, s.q_end
-    N, D = p.shape[0], s.v_max * s.dt
+    N, D = p.shape[0], s.step
     if N < 2:
         return p
     # the cones' margin, below the reach's own slack (at exactly full reach the margin
     # would make the QP infeasible: the straight flight is then the answer)
     slack = 1.0 - float(np.linalg.norm(np.subtract(s.q_end, s.q_start))) / ((N - 1) * D)
     if slack <= 1e-9:
-        w = np.linspace(0.0, 1.0, N)[:, None]
-        line = (1.0 - w) * np.asarray(s.q_start, float) + w * np.asarray(s.q_end, float)
-        return line if check_feasible(s, line, np.zeros(N)).ok else None
+        line = along_polyline([s.q_start, s.q_end], np.linspace(0.0, (N - 1) * D, N))
+        line[-1] = s.q_end
+        return line if check_feasible(s, line, np.zeros(N), tol=tol).ok else None
     margin = min(1e-7, 0.5 * slack)
     # unknowns u = (q - p) / D, interleaved (x, y) per slot; Clarabel's form A u + z = b
     n2 = 2 * N
@@ -225,7 +225,7 @@ def project_path(scenario: Scenario, path) -> np.ndarray | None:
         return None
     q = p + D * np.asarray(sol.x).reshape(N, 2)
     q[0], q[-1] = s.q_start, s.q_end
-    if not np.all(np.isfinite(q)) or not check_feasible(s, q, np.zeros(N)).ok:
+    if not np.all(np.isfinite(q)) or not check_feasible(s, q, np.zeros(N), tol=tol).ok:
         return None
     return q
 
@@ -452,8 +452,8 @@ def solve(
             if (path is not None and (seeded is None or not np.array_equal(path, seeded))
                     and not closed() and fits()):
                 seeded = path
-                q = project_path(scenario, path)
-                if q is None or not check_feasible(scenario, q, np.zeros(scenario.N), tol=feas_tol).ok:
+                q = project_path(scenario, path, tol=feas_tol)
+                if q is None:
                     q = _feasible_blend(scenario, path, max(cands, key=lambda c: c[0])[1])
                 if q is not None:
                     refine_from(q, budget_power(scenario, q), "chain path")
