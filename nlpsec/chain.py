@@ -59,8 +59,9 @@ its points in slots n and m are at most (m - n) v_max dt apart); a chain must st
 a cell of every other slot, may start in the first slot after which only skippable ones
 lie before it, and end likewise. The predecessors of a slot are then all slots back to
 the last kept one (a chain DP over those pairs; none more where no slot is skippable).
-Measured there, the global backend with a 30 s limit and the same design (0.004469):
-chain bound 0.004648 instead of 0.004776, with 108,000 cells instead of 206,000.
+Measured there, the global backend with a 30 s limit and the same design (0.004469),
+with ZERO_SHARE at 0.5 then: chain bound 0.004648 instead of 0.004776, with 108,000
+cells instead of 206,000.
 
 Frames along the motion: a move between two cells of size h can be longer than
 v_max dt by about h, and the bound pays that slack in every move of a path that must
