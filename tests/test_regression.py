@@ -21,6 +21,14 @@ VALUES = json.loads((pathlib.Path(__file__).parent / "regression_values.json").r
 # repeated runs agree to ~1e-8. 2e-6 absolute allows another BLAS/MUMPS build, and is
 # far below the 1e-4 or more that separates distinct local optima here.
 ATOL = 2e-6
+# Algorithm 1 stops on the paper's rule (one iteration's fractional gain below tau =
+# 1e-6), and at T = 42 s, L = 100 it still creeps by 1-3e-6 per iteration there, with
+# one small step (3e-8) ending it: where that step falls depends on the last digits of
+# Clarabel's solves. Measured on two machines: jtpo 0.5610471 and 0.5610478, poft
+# 0.5475673 and 0.5475649 (iterations 43 against about 45; tau = 1e-10 goes on to
+# 0.5475717). 1e-5 covers that creep and is still 10 times below the local optima's
+# separation; the other SCA cases agree to 1e-8.
+SCA_ATOL = 1e-5
 
 CASES = [(k, v) for k, v in VALUES["values"].items()]
 
@@ -34,4 +42,4 @@ def test_aesr(key, expected):
     sol = solved(scenario, backend=backend, scheme=scheme, seed=VALUES["seed"], **kw)
     assert sol.success, sol.message
     assert_valid_solution(sol)
-    assert sol.aesr == pytest.approx(expected, abs=ATOL)
+    assert sol.aesr == pytest.approx(expected, abs=SCA_ATOL if backend == "sca" else ATOL)
