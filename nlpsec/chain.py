@@ -137,6 +137,12 @@ THREAD_CELLS = 5000
 #: T = 40 s: slots 9-11 and 28-30 only); at 0.5 as at 0.9 the study's geometries 47 and
 #: 36 (seed 0) are certified.
 ZERO_SHARE = 0.9
+#: Of the cells worth splitting, a round splits only those whose extents
+#: (:meth:`ChainRelaxation._move_slack`) are at least this share of the largest: the
+#: study's 11 geometries left uncertified at 60 s, the chain alone for 40 s from their
+#: designs: 0.294 % -> certified (T = 34 s), 0.252 % -> certified (T = 105 s),
+#: 1.697 % -> 1.248 % (T = 112 s).
+SLACK_SHARE = 0.25
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
@@ -591,6 +597,13 @@ class ChainRelaxation:
             if np.count_nonzero(split) == 0:
                 reason = "no split"
                 break
+            # of those, only the cells that add most to a move's length: splitting a cell
+            # already small against the others lowers no chain (the geometry study's
+            # T = 34 s: 136,000 of 162,000 cells in the four slots before q_F, 0.002-0.02 m
+            # along the motion, while the best chain gained its 0.3 % in the middle slots,
+            # where the cells were 0.04-0.1 m by 0.2-0.5 m)
+            slack = self._move_slack()
+            split &= slack >= SLACK_SHARE * float(np.max(slack[split]))
             budget = min(max_cells - self.cells.shape[0], 3 * MAX_SPLITS_PER_ROUND)
             if 3 * np.count_nonzero(split) > budget:
                 # keep to the budget (and each round short): the cells with the best chains first
@@ -604,6 +617,13 @@ class ChainRelaxation:
                 split[keep] = True
             self._split(split)
         return self._state(t0, reason)
+
+    def _move_slack(self) -> np.ndarray:
+        """Per cell [m]: its extents' sum, the most they add to a move's length in any
+        direction. Not :meth:`_split`'s estimate along the best design's motion: the
+        best chain can run elsewhere (the study's T = 112 s, L = 400: moves of 10.5 m for
+        v_max dt = 10 m, cells 0.1-0.3 m along by 0.6-1 m across)."""
+        return (self.cells[:, 1] - self.cells[:, 0]) + (self.cells[:, 3] - self.cells[:, 2])
 
     def _state(self, t0: float, reason: str) -> ChainState:
         return ChainState(value=self.best_value, rounds=self.rounds, cells=int(self.cells.shape[0]),
