@@ -35,8 +35,10 @@ design's value), so the bound can still reach the target, and the cells whose ch
 lie between the incumbent and the target, most cells late in a run, leave the DP.
 Cells whose best chain is in the top quarter of the remaining slack are split in four
 (a child's value is at most its parent's), so cells become small (against v_max dt)
-only where the path can still go, and stay large elsewhere. Each round's value is a
-valid bound; the smallest is kept.
+only where the path can still go, and stay large elsewhere; of those, a round splits only
+the cells whose extents are at least ``SLACK_SHARE`` of the largest (a cell already small
+against the others adds little to any move, and splitting it lowers no chain). Each
+round's value is a valid bound; the smallest is kept.
 
 Idle slots: a slot whose cells are all worth at most ``IDLE_VALUE`` (no positive rate
 anywhere in its set, as for most slots of a short flight) leaves the dynamic programme.
@@ -138,11 +140,13 @@ THREAD_CELLS = 5000
 #: 36 (seed 0) are certified.
 ZERO_SHARE = 0.9
 #: Of the cells worth splitting, a round splits only those whose extents
-#: (:meth:`ChainRelaxation._move_slack`) are at least this share of the largest: the
-#: study's 11 geometries left uncertified at 60 s, the chain alone for 40 s from their
-#: designs: 0.294 % -> certified (T = 34 s), 0.252 % -> certified (T = 105 s),
-#: 1.697 % -> 1.248 % (T = 112 s).
-SLACK_SHARE = 0.25
+#: (:meth:`ChainRelaxation._move_slack`) are at least this share of the largest. The
+#: study's geometries left uncertified at 60 s, the chain alone for 40 s from their
+#: designs, two threads: without the rule 0.294 % (T = 34 s), 0.252 % (T = 105 s),
+#: 1.697 % (T = 112 s); at 0.25 certified, certified, 1.248 %. One thread, on nine of
+#: them: 0.1 was the best share on seven (T = 112 s: 1.19 % at 0.1, 2.24 % at 0.25,
+#: 3.68 % at 0.5), 0.25 on two (T = 99 s: 0.64 % against 0.81 %).
+SLACK_SHARE = 0.1
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
