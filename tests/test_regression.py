@@ -27,7 +27,7 @@ ATOL = 2e-6
 # Clarabel's solves. Measured on two machines: jtpo 0.5610471 and 0.5610478, poft
 # 0.5475673 and 0.5475649 (iterations 43 against about 45; tau = 1e-10 goes on to
 # 0.5475717). 1e-5 covers that creep and is still 10 times below the local optima's
-# separation; the other SCA cases agree to 1e-8.
+# separation; the other SCA cases moved by at most 5e-7 (the ftp-inf ones) or 1e-8.
 SCA_ATOL = 1e-5
 
 CASES = [(k, v) for k, v in VALUES["values"].items()]
