@@ -25,7 +25,7 @@ ATOL = 2e-6
 # 1e-6), and at T = 42 s, L = 100 it still creeps by 1-3e-6 per iteration there, with
 # one small step (3e-8) ending it: where that step falls depends on the last digits of
 # Clarabel's solves. Measured on two machines: jtpo 0.5610471 and 0.5610478, poft
-# 0.5475673 and 0.5475649 (iterations 43 against about 45; tau = 1e-10 goes on to
+# 0.5475673 and 0.5475649 (iterations 43 against 44 or more; tau = 1e-10 goes on to
 # 0.5475717). 1e-5 covers that creep and is still 10 times below the local optima's
 # separation; the other SCA cases moved by at most 5e-7 (the ftp-inf ones) or 1e-8.
 SCA_ATOL = 1e-5
