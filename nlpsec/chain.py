@@ -140,8 +140,11 @@ THREAD_CELLS = 5000
 #: 36 (seed 0) are certified.
 ZERO_SHARE = 0.9
 #: Of the cells worth splitting, a round splits only those whose extents
-#: (:meth:`ChainRelaxation._move_slack`) are at least this share of the largest. The
-#: study's geometries left uncertified at 60 s, the chain alone for 40 s from their
+#: (:meth:`ChainRelaxation._move_slack`) are at least this share of the largest:
+#: splitting a cell already small against the others lowers no chain (the geometry
+#: study's T = 34 s: 136,000 of 162,000 cells in the four slots before q_F, 0.002-0.02 m
+#: along the motion, while the best chain gained its 0.3 % in the middle slots, whose
+#: cells were 0.04-0.1 m by 0.2-0.5 m). The study's geometries left uncertified at 60 s, the chain alone for 40 s from their
 #: designs, two threads: without the rule 0.294 % (T = 34 s), 0.252 % (T = 105 s),
 #: 1.697 % (T = 112 s); at 0.25 certified, certified, 1.248 %. One thread, on nine of
 #: them: 0.1 gave the lowest bound on six (T = 112 s: 1.19 % at 0.1, 2.24 % at 0.25,
@@ -602,11 +605,7 @@ class ChainRelaxation:
             if np.count_nonzero(split) == 0:
                 reason = "no split"
                 break
-            # of those, only the cells that add most to a move's length: splitting a cell
-            # already small against the others lowers no chain (the geometry study's
-            # T = 34 s: 136,000 of 162,000 cells in the four slots before q_F, 0.002-0.02 m
-            # along the motion, while the best chain gained its 0.3 % in the middle slots,
-            # where the cells were 0.04-0.1 m by 0.2-0.5 m)
+            # of those, only the cells that add most to a move's length (SLACK_SHARE)
             slack = self._move_slack()
             split &= slack >= SLACK_SHARE * float(np.max(slack[split]))
             budget = min(max_cells - self.cells.shape[0], 3 * MAX_SPLITS_PER_ROUND)
