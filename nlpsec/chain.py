@@ -114,6 +114,13 @@ IDLE_VALUE = 1e-9
 #: At most this many cells are split per round, so that a round (and the time limit's
 #: granularity) stays short.
 MAX_SPLITS_PER_ROUND = 8000
+#: Or this share of the cells alive, if more: late rounds are mostly their DP, whose cost
+#: grows with the cells, so a round that splits more pays for it with fewer rounds. The
+#: chain alone, 40 s from the global designs, two threads, one run each after the other
+#: (0 against 0.125): the study's five geometries left open, T = 61, 87, 94, 99, 112 s,
+#: 0.210 / 0.164 %, 0.242 / 0.212 %, 0.205 / 0.183 %, 0.626 / 0.486 %, 0.597 / 0.632 %;
+#: the paper's T = 25 s, L = 400: 1.213 / 1.200 %.
+SPLITS_PER_CELL = 0.125
 #: In frames along the motion, a cell is split across one axis only when that axis's
 #: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
 SPLIT_RATIO = 2.0
@@ -608,7 +615,8 @@ class ChainRelaxation:
             # of those, only the cells that add most to a move's length (SLACK_SHARE)
             slack = self._move_slack()
             split &= slack >= SLACK_SHARE * float(np.max(slack[split]))
-            budget = min(max_cells - self.cells.shape[0], 3 * MAX_SPLITS_PER_ROUND)
+            per_round = max(MAX_SPLITS_PER_ROUND, int(SPLITS_PER_CELL * self.cells.shape[0]))
+            budget = min(max_cells - self.cells.shape[0], 3 * per_round)
             if 3 * np.count_nonzero(split) > budget:
                 # keep to the budget (and each round short): the cells with the best chains first
                 idx = np.flatnonzero(split)
