@@ -111,15 +111,17 @@ GAP_SHARE = 0.05
 #: A slot whose cells are all at most this [bits/channel use] leaves the chain (its
 #: bound enters as a constant): far below the tolerances, above the rounding margins.
 IDLE_VALUE = 1e-9
-#: At most this many cells are split per round, so that a round (and the time limit's
-#: granularity) stays short.
+#: A round splits at most this many cells, or ``SPLITS_PER_CELL`` of the cells alive if
+#: that is more, so that a round (and the time limit's granularity) stays short.
 MAX_SPLITS_PER_ROUND = 8000
-#: Or this share of the cells alive, if more: late rounds are mostly their DP, whose cost
-#: grows with the cells, so a round that splits more pays for it with fewer rounds. The
-#: chain alone, 40 s from the global designs, two threads, one run each after the other
-#: (0 against 0.125): the study's five geometries left open, T = 61, 87, 94, 99, 112 s,
-#: 0.210 / 0.164 %, 0.242 / 0.212 %, 0.205 / 0.183 %, 0.626 / 0.486 %, 0.597 / 0.632 %;
-#: the paper's T = 25 s, L = 400: 1.213 / 1.200 %.
+#: Late rounds are mostly their DP (the paper's T = 25 s, L = 400: 18.3 s of a 19.2 s
+#: round at 400k cells), whose cost grows with the cells, so a round that splits more
+#: pays for it with fewer rounds; a round then adds up to about 0.375 times the cells
+#: alive. The chain alone, 40 s from the global designs, two threads, one run each after
+#: the other (0 against 0.125): the study's five geometries left open, T = 61, 87, 94,
+#: 99, 112 s, 0.210 / 0.164 %, 0.242 / 0.212 %, 0.205 / 0.183 %, 0.626 / 0.486 %,
+#: 0.597 / 0.632 % (worse); the paper's T = 25 s, L = 400: 1.213 / 1.200 %. Gains of the
+#: size of the run-to-run spread.
 SPLITS_PER_CELL = 0.125
 #: In frames along the motion, a cell is split across one axis only when that axis's
 #: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
