@@ -153,12 +153,12 @@ ZERO_SHARE = 0.9
 #: splitting a cell already small against the others lowers no chain (the geometry
 #: study's T = 34 s: 136,000 of 162,000 cells in the four slots before q_F, 0.002-0.02 m
 #: along the motion, while the best chain gained its 0.3 % in the middle slots, whose
-#: cells were 0.04-0.1 m by 0.2-0.5 m). The study's geometries left uncertified at 60 s, the chain alone for 40 s from their
-#: designs, two threads: without the rule 0.294 % (T = 34 s), 0.252 % (T = 105 s),
-#: 1.697 % (T = 112 s); at 0.25 certified, certified, 1.248 %. One thread, on nine of
-#: them: 0.1 gave the lowest bound on six (T = 112 s: 1.19 % at 0.1, 2.24 % at 0.25,
-#: 3.68 % at 0.5), 0.25 on two (T = 99 s: 0.64 % against 0.81 %), and both certified
-#: T = 34 s.
+#: cells were 0.04-0.1 m by 0.2-0.5 m). The study's geometries left uncertified at
+#: 60 s, the chain alone for 40 s from their designs, two threads: without the rule
+#: 0.294 % (T = 34 s), 0.252 % (T = 105 s), 1.697 % (T = 112 s); at 0.25 certified,
+#: certified, 1.248 %. One thread, on nine of them: 0.1 gave the lowest bound on six
+#: (T = 112 s: 1.19 % at 0.1, 2.24 % at 0.25, 3.68 % at 0.5), 0.25 on two (T = 99 s:
+#: 0.64 % against 0.81 %), and both certified T = 34 s.
 SLACK_SHARE = 0.1
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
