@@ -92,6 +92,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .bound import _REL, _branch_and_bound, _Slots
 from .model import LN2
@@ -164,7 +165,7 @@ SLACK_SHARE = 0.1
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
-MAX_CELLS = 400_000
+MAX_CELLS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -783,95 +784,241 @@ def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int =
 
 
 def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
-                    work: int = 750_000, frames=None, floor=None) -> tuple[np.ndarray, np.ndarray]:
+                    frames=None, floor=None) -> tuple[np.ndarray, np.ndarray]:
     """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
-    at most sqrt(reach2) from it (-inf if none) and that i (-1 if none). The reach is
-    widened by 4e-6 of the boxes' scale (see below): never a compatible pair less.
+    at most sqrt(reach2) from it (-inf if none) and that i (-1 if none; of equal values,
+    the first in a stable sort by decreasing FA). The reach is widened by 4e-6 of the
+    boxes' scale (see below): never a compatible pair less.
 
     The same maximum as over every compatible pair, without listing the pairs: the A
-    boxes are tried in decreasing order of FA, a block at a time, and a B box is done at
-    its first compatible one. Pairs are listed only for the B boxes not done yet, so the
-    cost is about |B| x (the rank of its best A box), far below |A| x |B| where the best
-    cells are central (short flights: 34k cells, 14 s per DP with all pairs).
+    boxes are ranked by decreasing FA, put in a k-d tree (:class:`_Tree`), and for each
+    B box :func:`_best_ranks` searches it for the best rank in reach, leaving every
+    subtree whose best rank cannot win or whose hull is out of reach. On the paper's
+    T = 25 s, L = 400 at 348k cells: 267 nodes and 78 box tests per B box, and a DP of
+    4.3-4.8 s where the block scans of numpy arrays that this replaces took 9.6-9.8 s
+    (one thread, one process after the other).
 
     ``frames`` = ((cos, sin) of A's frame, (cos, sin) of B's): the boxes are in frames
     rotated by those angles. The distance between two boxes is then bounded below by
     the distance of their projections on either frame's axes (projection shortens every
     distance), the larger of the two; in one frame that is the exact distance.
 
-    ``floor`` (one value per B box, optional): B[j] is left as soon as no A box above
-    floor[j] remains (its result is then the best found so far, possibly -inf): exact
-    wherever the caller keeps the larger of the result and floor[j].
+    ``floor`` (one value per B box, optional): only the A boxes above floor[j] count for
+    B[j] (its result is -inf if none of them is in reach): exact wherever the caller keeps
+    the larger of the result and floor[j].
     """
     best = np.full(B.shape[0], -np.inf)
     src = np.full(B.shape[0], -1)
     order = np.argsort(-FA, kind="stable")
     order = order[FA[order] > -np.inf]          # -inf cannot be a maximum
-    # per box: its interval on each frame's axes (lo u, hi u, lo v, hi v; rows: A, B; in A's
-    # frame, in B's) in float32 (half the memory traffic of the pair arrays), computed in
-    # float64 with coordinates centred on B's boxes; the reach is widened by far more than
-    # float32's rounding of any term, so a compatible pair is never rejected (the widening:
-    # 4e-6 of the geometry's scale; the rounding of a gap is at most about 2.4e-7 of it:
-    # two conversions and one subtraction)
+    if not order.size or not B.shape[0]:
+        return best, src
+    # per view (A's frame, then B's): the boxes' intervals (lo u, hi u, lo v, hi v), A's
+    # in rank order, with coordinates centred on B's boxes; the reach is widened by far
+    # more than the rounding of any gap (4e-6 of the geometry's scale, against a few ulps)
     views = []
     scale = math.sqrt(reach2)
-    for a, b in _frame_views(A, B, frames):
-        ou, ov = (float(np.mean(b[0])), float(np.mean(b[1]))) if B.shape[0] else (0.0, 0.0)
-        a = (a[0] - ou - a[2], a[0] - ou + a[2], a[1] - ov - a[3], a[1] - ov + a[3])
-        b = (b[0] - ou - b[2], b[0] - ou + b[2], b[1] - ov - b[3], b[1] - ov + b[3])
-        scale = max(scale, *(float(np.max(np.abs(x), initial=0.0)) for x in (*a, *b)))
-        views.append((tuple(x.astype(np.float32) for x in a), tuple(x.astype(np.float32) for x in b)))
-    limit = np.float32((math.sqrt(reach2) * (1 + 1e3 * _REL) + 4e-6 * scale) ** 2)
-    todo = np.arange(B.shape[0])
-    k = 0
-    while todo.size and k < order.size:
-        if floor is not None:
-            todo = todo[floor[todo] < FA[order[k]]]   # the A boxes left cannot beat floor
-            if not todo.size:
-                break
-        blk = order[k:k + max(16, work // todo.size)]
-        k += blk.size
-        # the B boxes out of reach of the block's bounding box skip the block (the best A
-        # boxes lie close together, so most B boxes skip most blocks)
-        (lua, hua, lva, hva), (lub, hub, lvb, hvb) = views[0]
-        gu = np.maximum(np.maximum(np.min(lua[blk]) - hub[todo], lub[todo] - np.max(hua[blk])), 0)
-        gv = np.maximum(np.maximum(np.min(lva[blk]) - hvb[todo], lvb[todo] - np.max(hva[blk])), 0)
-        near = gu * gu + gv * gv <= limit
-        if not np.any(near):
-            continue
-        rest, todo = todo[~near], todo[near]
-        ok = _within(*views[0], blk, todo, limit)
-        if len(views) > 1:
-            # the other frame's test only for the B boxes that pass the first's somewhere
-            # in the block (a few: most are still far from the block's boxes)
-            rows = np.flatnonzero(ok.any(axis=1))
-            ok = ok[rows] & _within(*views[1], blk, todo[rows], limit)
-            rest, todo = np.concatenate([rest, np.delete(todo, rows)]), todo[rows]
-        hit = ok.any(axis=1)
-        first = blk[np.argmax(ok, axis=1)]       # the first compatible box in FA order
-        best[todo[hit]], src[todo[hit]] = FA[first[hit]], first[hit]
-        todo = np.concatenate([rest, todo[~hit]])
+    for a, b in _frame_views(A[order], B, frames):
+        ou, ov = float(np.mean(b[0])), float(np.mean(b[1]))
+        a = np.column_stack([a[0] - ou - a[2], a[0] - ou + a[2], a[1] - ov - a[3], a[1] - ov + a[3]])
+        b = np.column_stack([b[0] - ou - b[2], b[0] - ou + b[2], b[1] - ov - b[3], b[1] - ov + b[3]])
+        scale = max(scale, float(np.max(np.abs(a))), float(np.max(np.abs(b))))
+        views.append((a, b))
+    limit = (math.sqrt(reach2) * (1 + 1e3 * _REL) + 4e-6 * scale) ** 2
+    (a0, b0), (a1, b1) = views[0], views[-1]
+    # only the A boxes above floor[j] count for B[j]: the first cap[j] ranks
+    FAs = FA[order]
+    cap = np.full(B.shape[0], order.size, dtype=np.int64)
+    if floor is not None:
+        cap = np.searchsorted(-FAs, -np.asarray(floor, dtype=float), side="left").astype(np.int64)
+    tree = _Tree.of(a0, a1)
+    out = np.empty(B.shape[0], dtype=np.int64)
+    _best_ranks(a0, b0, a1, b1, len(views) > 1, limit, tree.items, tree.hull, tree.minrank, tree.leaf0,
+                LEAF_BOXES, cap, out)
+    hit = out < cap
+    best[hit], src[hit] = FAs[out[hit]], order[out[hit]]
     return best, src
 
 
-def _within(a, b, blk, todo, limit) -> np.ndarray:
-    """(todo.size, blk.size): B box todo[j] and A box blk[i] at most sqrt(limit) apart
-    in one view (a, b = the A and B boxes' intervals (lo u, hi u, lo v, hi v) in float32):
-    the gap on each axis is max(lo_A - hi_B, lo_B - hi_A, 0)."""
-    lua, hua, lva, hva = a
-    lub, hub, lvb, hvb = b
-    gu = lua[None, blk] - hub[todo, None]
-    t = lub[todo, None] - hua[None, blk]
-    np.maximum(gu, t, out=gu)
-    np.maximum(gu, 0, out=gu)
-    gv = lva[None, blk] - hvb[todo, None]
-    np.subtract(lvb[todo, None], hva[None, blk], out=t)
-    np.maximum(gv, t, out=gv)
-    np.maximum(gv, 0, out=gv)
-    gu *= gu
-    gv *= gv
-    gu += gv
-    return gu <= limit
+#: A boxes per leaf of :class:`_Tree`, at most.
+LEAF_BOXES = 8
+
+
+@dataclass(frozen=True)
+class _Tree:
+    """A k-d tree over the A boxes (rank order): node k's children are 2k + 1 and 2k + 2,
+    the nodes from ``leaf0`` on are the leaves; leaf k holds the ranks
+    items[(k - leaf0) LEAF_BOXES : ... + LEAF_BOXES] (ascending; n = none). Each inner
+    node splits its boxes at the median of their centres along the axis where they
+    spread most. ``minrank[k]`` is the smallest rank under node k (n if none),
+    ``hull[k]`` the hull of its boxes in both views (lo u, hi u, lo v, hi v in the first,
+    then in the second). Any grouping gives the same answers (a hull holds its boxes);
+    the spatial split only makes the search short."""
+
+    items: np.ndarray
+    hull: np.ndarray
+    minrank: np.ndarray
+    leaf0: int
+
+    @classmethod
+    def of(cls, a0: np.ndarray, a1: np.ndarray) -> "_Tree":
+        n = a0.shape[0]
+        leaves = 1 << max(0, math.ceil(math.log2(max(n, 1) / LEAF_BOXES)))
+        items = np.full(leaves * LEAF_BOXES, n, dtype=np.int64)
+        hull = np.empty((2 * leaves - 1, 8))
+        minrank = np.empty(2 * leaves - 1, dtype=np.int64)
+        _build_tree(np.ascontiguousarray(a0), np.ascontiguousarray(a1), items, hull, minrank, leaves, LEAF_BOXES)
+        return cls(items, hull, minrank, leaves - 1)
+
+
+@njit(nogil=True, cache=True)
+def _build_tree(a0, a1, items, hull, minrank, leaves, leaf):
+    """Fill :class:`_Tree`'s arrays: the boxes' ranks are split at medians (quickselect)
+    down to ``leaves`` runs of at most ``leaf``, each run spread over its leaf's slots."""
+    n = a0.shape[0]
+    cu = 0.5 * (a0[:, 0] + a0[:, 1])
+    cv = 0.5 * (a0[:, 2] + a0[:, 3])
+    perm = np.arange(n)
+    lo = np.zeros(2 * leaves - 1, dtype=np.int64)
+    hi = np.zeros(2 * leaves - 1, dtype=np.int64)
+    hi[0] = n
+    for k in range(leaves - 1):   # the inner nodes, each before its children
+        s, e = lo[k], hi[k]
+        m = (s + e) // 2
+        if e - s > 2:
+            su, sv = -np.inf, -np.inf
+            mu, mv = np.inf, np.inf
+            for p in range(s, e):
+                su, mu = max(su, cu[perm[p]]), min(mu, cu[perm[p]])
+                sv, mv = max(sv, cv[perm[p]]), min(mv, cv[perm[p]])
+            _select(perm, cu if su - mu >= sv - mv else cv, s, e, m)
+        lo[2 * k + 1], hi[2 * k + 1] = s, m
+        lo[2 * k + 2], hi[2 * k + 2] = m, e
+    for k in range(2 * leaves - 2, -1, -1):   # each node after its children
+        for t in range(8):
+            hull[k, t] = np.inf if t % 2 == 0 else -np.inf
+        if k >= leaves - 1:
+            base = (k - leaves + 1) * leaf
+            c = 0
+            for p in range(lo[k], hi[k]):   # insertion sort of the run by rank
+                r = perm[p]
+                i = base + c
+                while i > base and items[i - 1] > r:
+                    items[i] = items[i - 1]
+                    i -= 1
+                items[i] = r
+                c += 1
+                for t in range(4):
+                    if t % 2 == 0:
+                        hull[k, t] = min(hull[k, t], a0[r, t])
+                        hull[k, 4 + t] = min(hull[k, 4 + t], a1[r, t])
+                    else:
+                        hull[k, t] = max(hull[k, t], a0[r, t])
+                        hull[k, 4 + t] = max(hull[k, 4 + t], a1[r, t])
+            minrank[k] = items[base]
+        else:
+            x, y = 2 * k + 1, 2 * k + 2
+            minrank[k] = min(minrank[x], minrank[y])
+            for t in range(8):
+                hull[k, t] = min(hull[x, t], hull[y, t]) if t % 2 == 0 else max(hull[x, t], hull[y, t])
+
+
+@njit(nogil=True, cache=True)
+def _select(perm, key, s, e, m):
+    """Reorder perm[s:e] so that key[perm[m]] has the smaller keys before it and the
+    larger after it (Hoare's quickselect)."""
+    e -= 1
+    while s < e:
+        pivot = key[perm[(s + e) // 2]]
+        i, j = s, e
+        while i <= j:
+            while key[perm[i]] < pivot:
+                i += 1
+            while key[perm[j]] > pivot:
+                j -= 1
+            if i <= j:
+                perm[i], perm[j] = perm[j], perm[i]
+                i += 1
+                j -= 1
+        if m <= j:
+            e = j
+        elif m >= i:
+            s = i
+        else:
+            return
+
+
+@njit(nogil=True, cache=True)
+def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, cap, out):
+    """out[j]: the smallest rank of an A box within sqrt(limit) of B box j in both views
+    (a0, b0: A's and B's boxes in the first, rows lo u, hi u, lo v, hi v, A in rank
+    order; a1, b1 in the second, used when ``two``), among ranks < cap[j]; cap[j] if none.
+
+    A depth-first search of :class:`_Tree`, the child with the better rank first: a node
+    is left when its best rank cannot win or its hull is out of reach of the B box (in
+    either view); a node whose hull lies wholly within reach gives its best rank at once
+    (every box in it is in reach); a leaf is scanned in rank order up to its first box in
+    reach. The gap between two boxes on an axis is max(lo_A - hi_B, lo_B - hi_A, 0); a
+    pair is within reach when gap_u² + gap_v² <= limit.
+    """
+    stack = np.empty(2 * int(math.log2(hull.shape[0] + 1)) + 4, dtype=np.int64)
+    for j in range(b0.shape[0]):
+        best = cap[j]
+        lu, hu, lv, hv = b0[j, 0], b0[j, 1], b0[j, 2], b0[j, 3]
+        mu, nu, mv, nv = b1[j, 0], b1[j, 1], b1[j, 2], b1[j, 3]
+        stack[0] = 0
+        top = 1
+        while top:
+            top -= 1
+            k = stack[top]
+            if minrank[k] >= best:
+                continue
+            gu = max(hull[k, 0] - hu, lu - hull[k, 1], 0.0)
+            gv = max(hull[k, 2] - hv, lv - hull[k, 3], 0.0)
+            if gu * gu + gv * gv > limit:
+                continue
+            # the hull's farthest point from the box, on each axis
+            fu = max(lu - hull[k, 0], hull[k, 1] - hu, 0.0)
+            fv = max(lv - hull[k, 2], hull[k, 3] - hv, 0.0)
+            whole = fu * fu + fv * fv <= limit
+            if two:
+                gu = max(hull[k, 4] - nu, mu - hull[k, 5], 0.0)
+                gv = max(hull[k, 6] - nv, mv - hull[k, 7], 0.0)
+                if gu * gu + gv * gv > limit:
+                    continue
+                fu = max(mu - hull[k, 4], hull[k, 5] - nu, 0.0)
+                fv = max(mv - hull[k, 6], hull[k, 7] - nv, 0.0)
+                whole = whole and fu * fu + fv * fv <= limit
+            if whole:
+                best = minrank[k]
+                continue
+            if k >= leaf0:
+                for p in range((k - leaf0) * leaf, (k - leaf0 + 1) * leaf):
+                    r = items[p]
+                    if r >= best:
+                        break
+                    if _apart(a0, r, lu, hu, lv, hv, limit):
+                        continue
+                    if two and _apart(a1, r, mu, nu, mv, nv, limit):
+                        continue
+                    best = r
+                    break
+                continue
+            x, y = 2 * k + 1, 2 * k + 2
+            if minrank[x] > minrank[y]:
+                x, y = y, x
+            stack[top] = y      # the better child on top: searched first
+            stack[top + 1] = x
+            top += 2
+        out[j] = best
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _apart(a, r, lu, hu, lv, hv, limit) -> bool:
+    """Whether box a[r] is farther than sqrt(limit) from the box (lu, hu, lv, hv)."""
+    gu = max(a[r, 0] - hu, lu - a[r, 1], 0.0)
+    gv = max(a[r, 2] - hv, lv - a[r, 3], 0.0)
+    return gu * gu + gv * gv > limit
 
 
 def _frame_views(A: np.ndarray, B: np.ndarray, frames):

@@ -128,7 +128,7 @@ def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
     FA = rng.normal(size=700)
     FA[rng.random(700) < 0.1] = -np.inf
     reach2 = 10.0**2
-    best, src = _max_compatible(A, FA, B, reach2, work=5000)   # small blocks: many rounds
+    best, src = _max_compatible(A, FA, B, reach2)
     dx = np.maximum(np.maximum(A[None, :, 0] - B[:, None, 1], B[:, None, 0] - A[None, :, 1]), 0.0)
     dy = np.maximum(np.maximum(A[None, :, 2] - B[:, None, 3], B[:, None, 2] - A[None, :, 3]), 0.0)
     ok = dx * dx + dy * dy <= reach2
@@ -221,7 +221,7 @@ def test_boxes_in_two_frames_are_compatible_whenever_two_of_their_points_are(see
     B[:10, :2] += 200.0          # out of reach of every A box
     FA = rng.normal(size=150)
     reach2 = 8.0**2
-    best, _ = _max_compatible(A, FA, B, reach2, work=3000, frames=(fa, fb))
+    best, _ = _max_compatible(A, FA, B, reach2, frames=(fa, fb))
     pa = [_rotated(a, *fa) for a in A]
     near = 0
     for j, b in enumerate(B):
