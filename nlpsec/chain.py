@@ -164,6 +164,10 @@ SLACK_SHARE = 0.1
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
+#: The next chain DP is allowed this many times the last one's time per cell (it cannot
+#: be cut, and its time per cell varies from round to round: 5.2-7.0 µs on the study's
+#: T = 61 s, L = 1000, one thread, over its last four rounds).
+DP_MARGIN = 1.5
 #: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
 MAX_CELLS = 1_000_000
 
@@ -241,6 +245,7 @@ class ChainRelaxation:
         # here: a cut value is looser, still valid); refine() sets it per round
         self.deadline: float | None = deadline
         self.last_dp = 0.0                   # wall time of the last chain DP [s]
+        self.dp_per_cell = 0.0               # and per cell it had [s]
         # the last DP's (total, through, path) while no cell was split since: pruning keeps
         # it exact (a cell's best chain never passes a pruned cell, whose chains are all
         # below the threshold), so a call that starts where the last one stopped reuses it
@@ -536,18 +541,18 @@ class ChainRelaxation:
         # in a run) leave the DP. Splits still share out the slack above the incumbent.
         prune_at = max(incumbent, 0.0) + max(target - max(incumbent, 0.0), 0.0) * (1.0 - PRUNE_MARGIN)
         thr_prune = max(thr, self._from_aesr(prune_at)) if prune_at > 0 else thr
-        prev_dp = 0.0
-        if self.rounds and 3.0 * self.last_dp > time_limit:
-            # no room for a DP, its splits and the next DP (a later call with little time left)
+        reusable = self._dp is not None and self._dp[1].size == self.cells.shape[0]
+        if self.rounds and (0.0 if reusable else self.last_dp) + 1.5 * self.last_dp > time_limit:
+            # no room for a DP (unless the last one stands), splits and the next DP
             return self._state(t0, "time")
         while True:
             if self._dp is not None and self._dp[1].size == self.cells.shape[0]:
                 total, through, path = self._dp
-                dp_time = self.last_dp
             else:
                 t_dp = time.perf_counter()
                 total, through, path = self._chains()
-                dp_time = self.last_dp = time.perf_counter() - t_dp
+                self.last_dp = time.perf_counter() - t_dp
+                self.dp_per_cell = self.last_dp / max(self.cells.shape[0], 1)
                 self.rounds += 1
             bound_sum = max(total, self.pruned_max)
             value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
@@ -564,19 +569,10 @@ class ChainRelaxation:
             self._dp = (total, through, path)
             log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d, DP %.2f s",
                      self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes,
-                     dp_time)
-            elapsed = time.perf_counter() - t0
-            # the chain DP of the next round cannot be cut and has more cells: allow it this
-            # one's time times the last growth (1.5x to 4x; 2x on the paper's T = 25 s, up
-            # to 4x on issue 10's T = 67 s), and stop the branch and bounds of the new cells
-            # in time for it (their values looser, still valid)
-            growth = 4.0 if prev_dp <= 0 else min(max(dp_time / prev_dp, 1.5), 4.0)
-            next_dp, prev_dp = growth * dp_time, dp_time
-            if self.best_value <= target or self.cells.shape[0] == 0 or elapsed + next_dp > time_limit:
-                reason = ("target" if self.best_value <= target else "empty" if self.cells.shape[0] == 0
-                          else "time")
+                     self.last_dp)
+            if self.best_value <= target or self.cells.shape[0] == 0:
+                reason = "target" if self.best_value <= target else "empty"
                 break
-            self.deadline = t0 + time_limit - next_dp
             # new cells need values only as exact as the gap left: a cell's looseness adds
             # at most its rtol to the chain sum's relative value (T = 67 s: gap 4-7 %)
             if incumbent > 0 and math.isfinite(self.best_value) and self.best_value > 0:
@@ -589,6 +585,7 @@ class ChainRelaxation:
             if math.isfinite(total) and total > 0:
                 self.atol_now = max(self.cell_atol, self.rtol_now * total / max(self.active.size, 1))
             now = time.perf_counter()
+            elapsed = now - t0
             self.history.append((now, self.best_value))
             ran = now - self.history[0][0]
             if (useful_below is not None and ran >= min(STALL_AFTER, 0.5 * horizon)
@@ -630,6 +627,15 @@ class ChainRelaxation:
                 keep = idx[np.argsort(-through[idx])[:k]]
                 split = np.zeros_like(split)
                 split[keep] = True
+            # the next round's chain DP cannot be cut: allow it the last DP's time per cell
+            # times the cells after the splits (at most 4 per split cell), with a margin,
+            # and stop the new cells' branch and bounds in time for it (their values then
+            # looser, still valid)
+            next_dp = DP_MARGIN * self.dp_per_cell * (self.cells.shape[0] + 3 * np.count_nonzero(split))
+            if time.perf_counter() - t0 + next_dp > time_limit:
+                reason = "time"
+                break
+            self.deadline = t0 + time_limit - next_dp
             self._split(split)
         return self._state(t0, reason)
 

@@ -140,6 +140,66 @@ def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
     assert 0 < has.sum() < B.shape[0]     # both outcomes occur
 
 
+def _gaps2(own, frame, other, other_frame):
+    """(len(other), len(own)): the squared distance, on the axes of ``frame``, between
+    each box of ``own`` (u0, u1, v0, v1 in that frame) and the projection of the corners
+    of each box of ``other`` (in ``other_frame``): never more than the true distance."""
+    (c, s), (oc, os_) = frame, other_frame
+    u = np.stack([other[:, 0], other[:, 1], other[:, 0], other[:, 1]], axis=1)
+    v = np.stack([other[:, 2], other[:, 2], other[:, 3], other[:, 3]], axis=1)
+    x, y = oc * u - os_ * v, os_ * u + oc * v
+    pu, pv = c * x + s * y, -s * x + c * y
+    gu = np.maximum(np.maximum(own[None, :, 0] - pu.max(1)[:, None], pu.min(1)[:, None] - own[None, :, 1]), 0)
+    gv = np.maximum(np.maximum(own[None, :, 2] - pv.max(1)[:, None], pv.min(1)[:, None] - own[None, :, 3]), 0)
+    return gu * gu + gv * gv
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_tree_search_matches_brute_force_on_clustered_boxes_with_floors(seed):
+    # what the chain's late rounds look like: many tiny boxes in a cluster at the edge
+    # of reach of another, larger boxes around, ties in the values, -inf values, floors
+    # (the jumps over skippable slots), and boxes in two frames: the best value and the
+    # first index of it (stable order by decreasing value), as over every pair
+    from nlpsec.chain import _max_compatible
+
+    rng = np.random.default_rng(seed)
+
+    def boxes(k_tiny, k_mid, k_big, centre):
+        parts = []
+        for k, size, spread in ((k_tiny, 0.005, 1.0), (k_mid, 0.5, 15.0), (k_big, 40.0, 60.0)):
+            u, v = centre[0] + rng.uniform(-spread, spread, k), centre[1] + rng.uniform(-spread, spread, k)
+            parts.append(np.column_stack([u, u + rng.uniform(0, size, k), v, v + rng.uniform(0, size, k)]))
+        return np.vstack(parts)
+
+    reach2 = 10.0 ** 2
+    A, B = boxes(3000, 300, 20, (0.0, 0.0)), boxes(1500, 200, 10, (10.0, 0.5))
+    FA = np.round(rng.normal(size=A.shape[0]), 1)          # ties
+    FA[rng.random(A.shape[0]) < 0.05] = -np.inf
+    floor = np.where(rng.random(B.shape[0]) < 0.3, -np.inf, rng.normal(size=B.shape[0]))
+    rank = np.argsort(np.argsort(-FA, kind="stable"))
+    ta, tb = rng.uniform(-0.4, 0.4, 2)
+    for frames in (None, ((np.cos(ta), np.sin(ta)), (np.cos(tb), np.sin(tb)))):
+        fa, fb = frames if frames else ((1.0, 0.0), (1.0, 0.0))
+        gap2 = np.maximum(_gaps2(A, fa, B, fb), _gaps2(B, fb, A, fa).T)
+        counts = (FA[None, :] > floor[:, None]) & (FA[None, :] > -np.inf)
+        best, src = _max_compatible(A, FA, B, reach2, frames=frames, floor=floor)
+        # exact in reach, and within the search's widening of the reach (4e-6 of the
+        # boxes' scale, about 1e-4 m here): a pair in between may count or not
+        for reach_, check in ((reach2, "at least"), ((math.sqrt(reach2) + 1e-3) ** 2, "at most")):
+            ok = counts & (gap2 <= reach_)
+            has = ok.any(axis=1)
+            want = np.argmin(np.where(ok, rank[None, :], A.shape[0]), axis=1)
+            value = np.where(has, FA[want], -np.inf)
+            assert np.all(best >= value) if check == "at least" else np.all(best <= value)
+            if check == "at least":
+                same = (src == np.where(has, want, -1)) & (best == value)
+                assert same.mean() > 0.99       # all but the pairs at the edge of the widening
+        found = src >= 0
+        assert np.all(FA[src[found]] == best[found]) and np.all(counts[found, src[found]])
+        assert np.all(gap2[found, src[found]] <= (math.sqrt(reach2) + 1e-3) ** 2)
+        assert 0 < has.sum() < has.size        # both outcomes occur
+
+
 def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(monkeypatch):
     import nlpsec
 
