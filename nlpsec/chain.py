@@ -894,10 +894,13 @@ def _build_tree(a0, a1, items, hull, minrank, leaves, leaf):
         if e - s > 2:
             su, sv = -np.inf, -np.inf
             mu, mv = np.inf, np.inf
-            for p in range(s, e):
-                su, mu = max(su, cu[perm[p]]), min(mu, cu[perm[p]])
-                sv, mv = max(sv, cv[perm[p]]), min(mv, cv[perm[p]])
-            _select(perm, cu if su - mu >= sv - mv else cv, s, e, m)
+            for p in range(s, e):   # cu, cv, perm stay aligned: sequential reads
+                su, mu = max(su, cu[p]), min(mu, cu[p])
+                sv, mv = max(sv, cv[p]), min(mv, cv[p])
+            if su - mu >= sv - mv:
+                _select(cu, cv, perm, s, e, m)
+            else:
+                _select(cv, cu, perm, s, e, m)
         lo[2 * k + 1], hi[2 * k + 1] = s, m
         lo[2 * k + 2], hi[2 * k + 2] = m, e
     for k in range(2 * leaves - 2, -1, -1):   # each node after its children
@@ -930,19 +933,21 @@ def _build_tree(a0, a1, items, hull, minrank, leaves, leaf):
 
 
 @njit(nogil=True, cache=True)
-def _select(perm, key, s, e, m):
-    """Reorder perm[s:e] so that key[perm[m]] has the smaller keys before it and the
-    larger after it (Hoare's quickselect)."""
+def _select(key, other, perm, s, e, m):
+    """Reorder key[s:e] so that key[m] has the smaller keys before it and the larger
+    after it (Hoare's quickselect), ``other`` and ``perm`` along with it."""
     e -= 1
     while s < e:
-        pivot = key[perm[(s + e) // 2]]
+        pivot = key[(s + e) // 2]
         i, j = s, e
         while i <= j:
-            while key[perm[i]] < pivot:
+            while key[i] < pivot:
                 i += 1
-            while key[perm[j]] > pivot:
+            while key[j] > pivot:
                 j -= 1
             if i <= j:
+                key[i], key[j] = key[j], key[i]
+                other[i], other[j] = other[j], other[i]
                 perm[i], perm[j] = perm[j], perm[i]
                 i += 1
                 j -= 1
