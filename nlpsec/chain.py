@@ -822,16 +822,12 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     # per view (A's frame, then B's): the boxes' intervals (lo u, hi u, lo v, hi v), A's
     # in rank order, with coordinates centred on B's boxes; the reach is widened by far
     # more than the rounding of any gap (4e-6 of the geometry's scale, against a few ulps)
-    views = []
-    scale = math.sqrt(reach2)
-    for a, b in _frame_views(A[order], B, frames):
-        ou, ov = float(np.mean(b[0])), float(np.mean(b[1]))
-        a = np.column_stack([a[0] - ou - a[2], a[0] - ou + a[2], a[1] - ov - a[3], a[1] - ov + a[3]])
-        b = np.column_stack([b[0] - ou - b[2], b[0] - ou + b[2], b[1] - ov - b[3], b[1] - ov + b[3]])
-        scale = max(scale, float(np.max(np.abs(a))), float(np.max(np.abs(b))))
-        views.append((a, b))
+    two = frames is not None and not (frames[0][0] == frames[1][0] and frames[0][1] == frames[1][1])
+    (ca, sa), (cb, sb) = frames if frames is not None else ((1.0, 0.0), (1.0, 0.0))
+    a0, b0, a1, b1, scale = _views(np.ascontiguousarray(A, dtype=float), order, np.ascontiguousarray(B, dtype=float),
+                                   float(ca), float(sa), float(cb), float(sb), two, 1 + 4 * _REL)
+    scale = max(scale, math.sqrt(reach2))
     limit = (math.sqrt(reach2) * (1 + 1e3 * _REL) + 4e-6 * scale) ** 2
-    (a0, b0), (a1, b1) = views[0], views[-1]
     # only the A boxes above floor[j] count for B[j]: the first cap[j] ranks
     FAs = FA[order]
     cap = np.full(B.shape[0], order.size, dtype=np.int64)
@@ -839,7 +835,7 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
         cap = np.searchsorted(-FAs, -np.asarray(floor, dtype=float), side="left").astype(np.int64)
     tree = _Tree.of(a0, a1)
     out = np.empty(B.shape[0], dtype=np.int64)
-    _best_ranks(a0, b0, a1, b1, len(views) > 1, limit, tree.items, tree.hull, tree.minrank, tree.leaf0,
+    _best_ranks(a0, b0, a1, b1, two, limit, tree.items, tree.hull, tree.minrank, tree.leaf0,
                 LEAF_BOXES, cap, out)
     hit = out < cap
     best[hit], src[hit] = FAs[out[hit]], order[out[hit]]
@@ -1032,28 +1028,69 @@ def _apart(a, r, lu, hu, lv, hv, limit) -> bool:
     return gu * gu + gv * gv > limit
 
 
-def _frame_views(A: np.ndarray, B: np.ndarray, frames):
-    """[(A's boxes, B's boxes) as (u, v, half u, half v) in one frame, ...]: A's frame and
-    B's (one view when they are the same). Half extents are rounded outward."""
-    def own(C):
-        return (0.5 * (C[:, 0] + C[:, 1]), 0.5 * (C[:, 2] + C[:, 3]),
-                0.5 * (C[:, 1] - C[:, 0]) * (1 + 4 * _REL), 0.5 * (C[:, 3] - C[:, 2]) * (1 + 4 * _REL))
+@njit(nogil=True, cache=True)
+def _views(A, order, B, ca, sa, cb, sb, two, grow):
+    """(a0, b0, a1, b1, scale): the boxes A[order] and B (rows x0, x1, y0, y1 in their
+    frames, (ca, sa) and (cb, sb)) as intervals (lo u, hi u, lo v, hi v) in A's frame
+    (a0, b0) and in B's (a1, b1; the same arrays unless ``two``), each view centred on
+    B's boxes; ``scale``, the largest coordinate. A box in the other frame is the
+    bounding box of its rotation: half extents hu |cos δ| + hv |sin δ| and
+    hu |sin δ| + hv |cos δ|, rounded outward (``grow``, and 1e-9 of the coordinates for
+    the rotation's rounding)."""
+    n, m = order.shape[0], B.shape[0]
+    own_a, own_b = np.empty((n, 4)), np.empty((m, 4))   # centre u, v, half u, v
+    for i in range(n):
+        r = order[i]
+        own_a[i, 0], own_a[i, 1] = 0.5 * (A[r, 0] + A[r, 1]), 0.5 * (A[r, 2] + A[r, 3])
+        own_a[i, 2], own_a[i, 3] = 0.5 * (A[r, 1] - A[r, 0]) * grow, 0.5 * (A[r, 3] - A[r, 2]) * grow
+    for j in range(m):
+        own_b[j, 0], own_b[j, 1] = 0.5 * (B[j, 0] + B[j, 1]), 0.5 * (B[j, 2] + B[j, 3])
+        own_b[j, 2], own_b[j, 3] = 0.5 * (B[j, 1] - B[j, 0]) * grow, 0.5 * (B[j, 3] - B[j, 2]) * grow
+    if two:
+        b_in_a, a_in_b = _rotated(own_b, cb, sb, ca, sa, grow), _rotated(own_a, ca, sa, cb, sb, grow)
+        a0, b0, s0 = _intervals(own_a, b_in_a)
+        a1, b1, s1 = _intervals(a_in_b, own_b)
+        return a0, b0, a1, b1, max(s0, s1)
+    a0, b0, s0 = _intervals(own_a, own_b)
+    return a0, b0, a0, b0, s0
 
-    a, b = own(A), own(B)
-    if frames is None or (frames[0][0] == frames[1][0] and frames[0][1] == frames[1][1]):
-        return [(a, b)]
-    (ca, sa), (cb, sb) = frames
 
-    def into(box, c_from, s_from, c_to, s_to):
-        u, v, hu, hv = box
-        x, y = c_from * u - s_from * v, s_from * u + c_from * v        # to global
-        cd = abs(c_from * c_to + s_from * s_to)                         # |cos δ|
-        sd = abs(s_from * c_to - c_from * s_to)                         # |sin δ|
-        pad = 1e-9 * (1.0 + np.abs(x) + np.abs(y))                      # the rotation's rounding
-        return (c_to * x + s_to * y, -s_to * x + c_to * y,
-                (hu * cd + hv * sd) * (1 + 4 * _REL) + pad, (hu * sd + hv * cd) * (1 + 4 * _REL) + pad)
+@njit(nogil=True, cache=True)
+def _rotated(box, c_from, s_from, c_to, s_to, grow):
+    """Boxes (centre u, v, half u, v) of the frame (c_from, s_from) as bounding boxes in
+    the frame (c_to, s_to), rounded outward."""
+    out = np.empty_like(box)
+    cd = abs(c_from * c_to + s_from * s_to)       # |cos δ|
+    sd = abs(s_from * c_to - c_from * s_to)       # |sin δ|
+    for i in range(box.shape[0]):
+        u, v, hu, hv = box[i, 0], box[i, 1], box[i, 2], box[i, 3]
+        x, y = c_from * u - s_from * v, s_from * u + c_from * v          # to global
+        pad = 1e-9 * (1.0 + abs(x) + abs(y))                             # the rotation's rounding
+        out[i, 0], out[i, 1] = c_to * x + s_to * y, -s_to * x + c_to * y
+        out[i, 2], out[i, 3] = (hu * cd + hv * sd) * grow + pad, (hu * sd + hv * cd) * grow + pad
+    return out
 
-    return [(a, into(b, cb, sb, ca, sa)), (into(a, ca, sa, cb, sb), b)]
+
+@njit(nogil=True, cache=True)
+def _intervals(a, b):
+    """Boxes (centre u, v, half u, v) of one frame as intervals (lo u, hi u, lo v, hi v),
+    centred on b's mean centre, and the largest coordinate."""
+    ou, ov = 0.0, 0.0
+    for j in range(b.shape[0]):
+        ou += b[j, 0]
+        ov += b[j, 1]
+    ou, ov = ou / max(b.shape[0], 1), ov / max(b.shape[0], 1)
+    scale = 0.0
+    out = []
+    for box in (a, b):
+        iv = np.empty_like(box)
+        for i in range(box.shape[0]):
+            u, v = box[i, 0] - ou, box[i, 1] - ov
+            iv[i, 0], iv[i, 1], iv[i, 2], iv[i, 3] = u - box[i, 2], u + box[i, 2], v - box[i, 3], v + box[i, 3]
+            for t in range(4):
+                scale = max(scale, abs(iv[i, t]))
+        out.append(iv)
+    return out[0], out[1], scale
 
 
 #: Seconds the chain runs before :func:`_stalled` may stop it. On issue 10's turning
