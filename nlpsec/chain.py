@@ -469,8 +469,9 @@ class ChainRelaxation:
                 Bk[a0:a1] = self.value[a0:a1] + best
 
         # the two passes are independent: with a second core, the backward one runs in a
-        # thread beside the forward one (numpy releases the GIL in the pair arrays' loops;
-        # measured at 141k cells on the paper's T = 40 s: 3.94 s one after the other, 2.50 s)
+        # thread beside the forward one (the tree search is compiled with nogil, and numpy
+        # releases the GIL in its array loops; measured with session 10's block scans at 141k
+        # cells on the paper's T = 40 s: 3.94 s one after the other, 2.50 s)
         _side_by_side(self._threaded(self.slot.size), forward, backward)
         ends = np.concatenate([np.arange(starts[act[k]], starts[act[k] + 1]) for k in range(K) if next_kept[k] >= K])
         total = float(np.max(F[ends], initial=-np.inf))
@@ -801,8 +802,9 @@ def _max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     B box :func:`_best_ranks` searches it for the best rank in reach, leaving every
     subtree whose best rank cannot win or whose hull is out of reach. On the paper's
     T = 25 s, L = 400 at 348k cells: 267 nodes and 78 box tests per B box, and a DP of
-    4.3-4.8 s where the block scans of numpy arrays that this replaces took 9.6-9.8 s
-    (one thread, one process after the other).
+    3.1 s (4.2-4.8 s before :func:`_views` was compiled too) where the block scans of
+    numpy arrays that this replaces took 9.6-9.8 s (one thread, one process after the
+    other).
 
     ``frames`` = ((cos, sin) of A's frame, (cos, sin) of B's): the boxes are in frames
     rotated by those angles. The distance between two boxes is then bounded below by
