@@ -542,12 +542,11 @@ class ChainRelaxation:
         # in a run) leave the DP. Splits still share out the slack above the incumbent.
         prune_at = max(incumbent, 0.0) + max(target - max(incumbent, 0.0), 0.0) * (1.0 - PRUNE_MARGIN)
         thr_prune = max(thr, self._from_aesr(prune_at)) if prune_at > 0 else thr
-        reusable = self._dp is not None and self._dp[1].size == self.cells.shape[0]
-        if self.rounds and (0.0 if reusable else self.last_dp) + 1.5 * self.last_dp > time_limit:
+        if self.rounds and (0.0 if self._dp_stands() else self.last_dp) + DP_MARGIN * self.last_dp > time_limit:
             # no room for a DP (unless the last one stands), splits and the next DP
             return self._state(t0, "time")
         while True:
-            if self._dp is not None and self._dp[1].size == self.cells.shape[0]:
+            if self._dp_stands():
                 total, through, path = self._dp
             else:
                 t_dp = time.perf_counter()
@@ -639,6 +638,10 @@ class ChainRelaxation:
             self.deadline = t0 + time_limit - next_dp
             self._split(split)
         return self._state(t0, reason)
+
+    def _dp_stands(self) -> bool:
+        """Whether the last DP's result still holds (no cell split since; pruning keeps it)."""
+        return self._dp is not None and self._dp[1].size == self.cells.shape[0]
 
     def _move_slack(self) -> np.ndarray:
         """Per cell [m]: its extents' sum, the most they add to a move's length in any
@@ -982,22 +985,14 @@ def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, c
             k = stack[top]
             if minrank[k] >= best:
                 continue
-            gu = max(hull[k, 0] - hu, lu - hull[k, 1], 0.0)
-            gv = max(hull[k, 2] - hv, lv - hull[k, 3], 0.0)
-            if gu * gu + gv * gv > limit:
+            h = hull[k]
+            if _gap2(h[0], h[1], h[2], h[3], lu, hu, lv, hv) > limit:
                 continue
-            # the hull's farthest point from the box, on each axis
-            fu = max(lu - hull[k, 0], hull[k, 1] - hu, 0.0)
-            fv = max(lv - hull[k, 2], hull[k, 3] - hv, 0.0)
-            whole = fu * fu + fv * fv <= limit
+            whole = _far2(h[0], h[1], h[2], h[3], lu, hu, lv, hv) <= limit
             if two:
-                gu = max(hull[k, 4] - nu, mu - hull[k, 5], 0.0)
-                gv = max(hull[k, 6] - nv, mv - hull[k, 7], 0.0)
-                if gu * gu + gv * gv > limit:
+                if _gap2(h[4], h[5], h[6], h[7], mu, nu, mv, nv) > limit:
                     continue
-                fu = max(mu - hull[k, 4], hull[k, 5] - nu, 0.0)
-                fv = max(mv - hull[k, 6], hull[k, 7] - nv, 0.0)
-                whole = whole and fu * fu + fv * fv <= limit
+                whole = whole and _far2(h[4], h[5], h[6], h[7], mu, nu, mv, nv) <= limit
             if whole:
                 best = minrank[k]
                 continue
@@ -1025,9 +1020,25 @@ def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, c
 @njit(nogil=True, cache=True, inline="always")
 def _apart(a, r, lu, hu, lv, hv, limit) -> bool:
     """Whether box a[r] is farther than sqrt(limit) from the box (lu, hu, lv, hv)."""
-    gu = max(a[r, 0] - hu, lu - a[r, 1], 0.0)
-    gv = max(a[r, 2] - hv, lv - a[r, 3], 0.0)
-    return gu * gu + gv * gv > limit
+    return _gap2(a[r, 0], a[r, 1], a[r, 2], a[r, 3], lu, hu, lv, hv) > limit
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _gap2(alu, ahu, alv, ahv, lu, hu, lv, hv) -> float:
+    """The squared distance between the boxes (alu, ahu, alv, ahv) and (lu, hu, lv, hv)
+    (each lo u, hi u, lo v, hi v)."""
+    gu = max(alu - hu, lu - ahu, 0.0)
+    gv = max(alv - hv, lv - ahv, 0.0)
+    return gu * gu + gv * gv
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _far2(alu, ahu, alv, ahv, lu, hu, lv, hv) -> float:
+    """The squared distance from the box (lu, hu, lv, hv) to the farthest point of the
+    box (alu, ahu, alv, ahv): every point of that box is at most this far from it."""
+    fu = max(lu - alu, ahu - hu, 0.0)
+    fv = max(lv - alv, ahv - hv, 0.0)
+    return fu * fu + fv * fv
 
 
 @njit(nogil=True, cache=True)
