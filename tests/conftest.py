@@ -27,6 +27,7 @@ def assert_valid_solution(sol, tol=1e-6):
 
 
 # ---- results computed once per test session --------------------------------------
+# (once per pytest-xdist worker process: the tests run in up to four, see pyproject.toml)
 # The certified bound and the solves are deterministic functions of their arguments
 # (tests/test_bound.py pins the bounds, tests/test_regression.py the solves, and
 # test_sca_is_bit_reproducible / test_same_seed_same_result_any_workers check it), so
