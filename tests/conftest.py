@@ -71,6 +71,16 @@ def paper42():
     return Scenario.paper(T=42.0)
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject.toml): one test worker per CPU this process may run on, as
+    :func:`nlpsec.parallel.default_workers` counts them (pytest-xdist would count the
+    host's physical cores, which in a container limited to 2 CPUs can be many more), at
+    most 4 (each worker recomputes the session's shared results)."""
+    from nlpsec.parallel import default_workers
+
+    return min(default_workers(), 4)
+
+
 settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci")
