@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, solve, upper_bound
-from nlpsec.bound import BOUND_STATUSES, _box_bound, _box_bound_second, _Slots
+from nlpsec.bound import BOUND_STATUSES, _box_bound, _box_bound_first, _box_bound_second, _Slots
 
 from conftest import REFERENCE, bound_of, random_designs, scenarios
 
@@ -80,6 +80,20 @@ def test_second_order_bound_is_above_every_point_of_box_and_set(scenario, data):
         inside &= (x - c[0]) ** 2 + (y - c[1]) ** 2 <= r[slot][:, None] ** 2
     val = np.where(inside, s.rate(x, y, p) - lam * p, -np.inf)
     assert np.all(val.max(axis=1) <= ub), float(np.max(val.max(axis=1) - ub))
+
+
+@pytest.mark.parametrize("field", range(6))
+def test_a_nan_in_a_box_gives_a_nan_bound_not_a_number(paper42, field):
+    # the compiled box bounds must keep numpy's NaN, which the branch and bound never
+    # trusts (+inf): numba's max and min may drop a NaN argument
+    s = _Slots.of(paper42, 1e-6)
+    box = [np.array([v, v]) for v in (10.0, 12.0, -3.0, 1.0, 0.01, 0.02)]
+    box[field][1] = np.nan
+    slot = np.array([20, 20])
+    for bound in (_box_bound_first, _box_bound_second):
+        for sl in (None, slot):
+            ub = bound(s, 1.5, *box, sl)
+            assert np.isfinite(ub[0]) and np.isnan(ub[1]), (bound.__name__, sl, ub)
 
 
 # ---- the bound is above every feasible design -----------------------------------------
