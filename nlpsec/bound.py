@@ -282,6 +282,17 @@ def _box_bound_first(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -
     return out.reshape(np.shape(np.broadcast_to(np.asarray(x0), (n,))))
 
 
+@njit(cache=True, inline="always")
+def _dist2_range_one(x0, x1, y0, y1, wx, wy):
+    """:func:`_dist2_range` of one box [x0, x1] x [y0, y1] and one point (wx, wy)."""
+    dx = max(x0 - wx, wx - x1, 0.0)
+    dy = max(y0 - wy, wy - y1, 0.0)
+    lo = dx * dx + dy * dy
+    dx = max(abs(x0 - wx), abs(x1 - wx))
+    dy = max(abs(y0 - wy), abs(y1 - wy))
+    return lo, dx * dx + dy * dy
+
+
 @njit(cache=True, nogil=True)
 def _first_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, h2, xi0, c_b, c_e, lam, rel, ln2, out):
     """out[i]: :func:`_box_bound_first` of box i (Bob at (bx, by)[i], Eve at (ex, ey)[i]).
@@ -295,16 +306,8 @@ def _first_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, h2, xi0, c_b, c_e, lam
     ends (convex: their chord); the smaller of (i) and (ii), plus a rounding margin."""
     lo, hi = 1.0 - rel, 1.0 + rel
     for i in range(x0.shape[0]):
-        # the exact range of squared distances over the box (:func:`_dist2_range`)
-        dx = max(x0[i] - bx[i], bx[i] - x1[i], 0.0)
-        dy = max(y0[i] - by[i], by[i] - y1[i], 0.0)
-        db2_lo = dx * dx + dy * dy
-        dx = max(abs(x0[i] - bx[i]), abs(x1[i] - bx[i]))
-        dy = max(abs(y0[i] - by[i]), abs(y1[i] - by[i]))
-        db2_hi = dx * dx + dy * dy
-        dx = max(abs(x0[i] - ex[i]), abs(x1[i] - ex[i]))
-        dy = max(abs(y0[i] - ey[i]), abs(y1[i] - ey[i]))
-        de2_hi = dx * dx + dy * dy
+        db2_lo, db2_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], bx[i], by[i])
+        de2_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], ex[i], ey[i])[1]
         a_lo = xi0 / ((db2_hi + h2) * hi) * lo
         a_hi = xi0 / ((db2_lo + h2) * lo) * hi
         beta = xi0 / ((de2_hi + h2) * hi) * lo
@@ -481,19 +484,8 @@ def _second_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, disc, h, X, c_b, c_e,
         if inputs != inputs:
             out[i] = math.nan
             continue
-        # the exact ranges of the squared distances over the box (:func:`_dist2_range`)
-        dx = max(x0[i] - bx[i], bx[i] - x1[i], 0.0)
-        dy = max(y0[i] - by[i], by[i] - y1[i], 0.0)
-        db_lo = dx * dx + dy * dy
-        dx = max(abs(x0[i] - bx[i]), abs(x1[i] - bx[i]))
-        dy = max(abs(y0[i] - by[i]), abs(y1[i] - by[i]))
-        db_hi = dx * dx + dy * dy
-        dx = max(x0[i] - ex[i], ex[i] - x1[i], 0.0)
-        dy = max(y0[i] - ey[i], ey[i] - y1[i], 0.0)
-        de_lo = dx * dx + dy * dy
-        dx = max(abs(x0[i] - ex[i]), abs(x1[i] - ex[i]))
-        dy = max(abs(y0[i] - ey[i]), abs(y1[i] - ey[i]))
-        de_hi = dx * dx + dy * dy
+        db_lo, db_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], bx[i], by[i])
+        de_lo, de_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], ex[i], ey[i])
         q0, q1 = p0[i], p1[i]
         u_lo, u_hi, w_lo, w_hi = db_lo + h, db_hi + h, de_lo + h, de_hi + h
         du, dw = u_hi - u_lo, w_hi - w_lo
@@ -527,9 +519,7 @@ def _second_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, disc, h, X, c_b, c_e,
                 nan = True
             for k in range(disc.shape[0]):
                 cx, cy, r = disc[k, 0, i], disc[k, 1, i], disc[k, 2, i]
-                fx = max(abs(x0[i] - cx), abs(x1[i] - cx))
-                fy = max(abs(y0[i] - cy), abs(y1[i] - cy))
-                far2 = fx * fx + fy * fy
+                far2 = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], cx, cy)[1]
                 # only boxes that reach outside the disc gain from its multiplier, and only
                 # discs far wider than the coordinates' rounding
                 if not (far2 > r * r and r > 1e-6 * (big + abs(cx) + abs(cy))):
