@@ -171,7 +171,7 @@ class Bound:
 # Scalar pieces of eq. (4), compiled for the box bounds' kernels
 # ---------------------------------------------------------------------------
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _sqrt_v(g):
     """sqrt(V(γ)) of eq. (6) for one γ, written sqrt(γ(γ+2))/(1+γ).
 
@@ -282,7 +282,7 @@ def _box_bound_first(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -
     return out.reshape(np.shape(np.broadcast_to(np.asarray(x0), (n,))))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _dist2_range_one(x0, x1, y0, y1, wx, wy):
     """:func:`_dist2_range` of one box [x0, x1] x [y0, y1] and one point (wx, wy)."""
     dx = max(x0 - wx, wx - x1, 0.0)
@@ -293,7 +293,7 @@ def _dist2_range_one(x0, x1, y0, y1, wx, wy):
     return lo, dx * dx + dy * dy
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _first_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, h2, xi0, c_b, c_e, lam, rel, ln2, out):
     """out[i]: :func:`_box_bound_first` of box i (Bob at (bx, by)[i], Eve at (ex, ey)[i]).
 
@@ -313,7 +313,7 @@ def _first_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, h2, xi0, c_b, c_e, lam
         beta = xi0 / ((de2_hi + h2) * hi) * lo
         q0, q1 = p0[i], p1[i]
         inputs = x0[i] + x1[i] + y0[i] + y1[i] + q0 + q1 + bx[i] + by[i] + ex[i] + ey[i]
-        if inputs != inputs:   # a NaN coordinate or power (the distances above may hide it)
+        if not math.isfinite(inputs):   # a NaN or infinite coordinate or power (the distances above may hide a NaN)
             out[i] = math.nan
             continue
         pm = 0.5 * (q0 + q1)
@@ -418,7 +418,7 @@ def _box_bound_second(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) 
     return out.reshape(np.shape(np.broadcast_to(np.asarray(x0), (n,))))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _log_chord_slope(lo, width, hi, ln2, chord_min):
     """Chord slope of -log2 on [lo, lo + width], or -log2's derivative at ``hi`` on an
     interval narrower than ``chord_min`` of ``lo`` (:func:`_box_bound_second`)."""
@@ -427,7 +427,7 @@ def _log_chord_slope(lo, width, hi, ln2, chord_min):
     return -1.0 / (hi * ln2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _sqrt_v_chord_slope(g_lo, g_hi, chord_min):
     """Chord slope of -sqrtV on [g_lo, g_hi] (<= 0), or its derivative at g_hi on a
     narrow interval (0 at g_hi = 0)."""
@@ -440,7 +440,7 @@ def _sqrt_v_chord_slope(g_lo, g_hi, chord_min):
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _quad_max_scalar(k1, m1, k2, m2, lo, hi, k3, m3):
     """max over t in [lo, hi] of k1 (t - m1)^2 + k2 (t - m2)^2 [+ k3 (t - m3)^2, unless
     k3 = 0]: at an end, or at the vertex when the sum is concave (exact up to rounding);
@@ -474,14 +474,14 @@ def _quad_max_scalar(k1, m1, k2, m2, lo, hi, k3, m3):
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _second_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, disc, h, X, c_b, c_e, lam, rel, ln2,
                    chord_min, out):
     """out[i]: :func:`_box_bound_second` of box i; ``disc`` (discs, 3, boxes): each disc's
     centre x, y and radius per box (none: the bound without S_n's discs)."""
     for i in range(x0.shape[0]):
         inputs = x0[i] + x1[i] + y0[i] + y1[i] + p0[i] + p1[i] + bx[i] + by[i] + ex[i] + ey[i]
-        if inputs != inputs:
+        if not math.isfinite(inputs):   # NaN or infinite: never trusted
             out[i] = math.nan
             continue
         db_lo, db_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], bx[i], by[i])
