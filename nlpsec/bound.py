@@ -268,18 +268,27 @@ def _box_bound_first(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -
     box (module docstring, step 3): first order in the box's extent in q.
 
     Computed box by box in :func:`_first_kernel` (compiled by numba: the same operations
-    in the same order as the numpy expressions it replaced, bit for bit on 1.2 million
+    in the same order as the numpy expressions it replaced, bit for bit on 14 million
     random boxes, 2.2-3.7 times faster; NaN wherever a term is NaN, as numpy's
     ``maximum`` propagates it)."""
-    n = np.size(x0)
-    flat = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+    flat, sl, bx, by, ex, ey = _per_box(s, np.size(x0), slot)
+    out = np.empty(np.size(x0))
+    _first_kernel(flat(x0), flat(x1), flat(y0), flat(y1), flat(p0), flat(p1), bx, by, ex, ey,
+                  s.h2, s.xi0, s.c_b, s.c_e, float(lam), _REL, LN2, out)
+    return out
+
+
+def _per_box(s: _Slots, n: int, slot):
+    """What the box-bound kernels take for ``n`` boxes: a function making any input a
+    contiguous float64 array of n, the slots (None or n of them), and Bob's and Eve's
+    coordinates per box (in each box's slot frame)."""
+    def flat(a):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+
     sl = None if slot is None else np.broadcast_to(slot, (n,))
     bx, by = (flat(a) for a in _xy(s.bob, sl))
     ex, ey = (flat(a) for a in _xy(s.eve, sl))
-    out = np.empty(n)
-    _first_kernel(flat(x0), flat(x1), flat(y0), flat(y1), flat(p0), flat(p1), bx, by, ex, ey,
-                  s.h2, s.xi0, s.c_b, s.c_e, float(lam), _REL, LN2, out)
-    return out.reshape(np.shape(np.broadcast_to(np.asarray(x0), (n,))))
+    return flat, sl, bx, by, ex, ey
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -306,16 +315,16 @@ def _first_kernel(x0, x1, y0, y1, p0, p1, bx, by, ex, ey, h2, xi0, c_b, c_e, lam
     ends (convex: their chord); the smaller of (i) and (ii), plus a rounding margin."""
     lo, hi = 1.0 - rel, 1.0 + rel
     for i in range(x0.shape[0]):
+        q0, q1 = p0[i], p1[i]
+        inputs = x0[i] + x1[i] + y0[i] + y1[i] + q0 + q1 + bx[i] + by[i] + ex[i] + ey[i]
+        if not math.isfinite(inputs):   # NaN or infinite (the distances would hide a NaN): never trusted
+            out[i] = math.nan
+            continue
         db2_lo, db2_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], bx[i], by[i])
         de2_hi = _dist2_range_one(x0[i], x1[i], y0[i], y1[i], ex[i], ey[i])[1]
         a_lo = xi0 / ((db2_hi + h2) * hi) * lo
         a_hi = xi0 / ((db2_lo + h2) * lo) * hi
         beta = xi0 / ((de2_hi + h2) * hi) * lo
-        q0, q1 = p0[i], p1[i]
-        inputs = x0[i] + x1[i] + y0[i] + y1[i] + q0 + q1 + bx[i] + by[i] + ex[i] + ey[i]
-        if not math.isfinite(inputs):   # a NaN or infinite coordinate or power (the distances above may hide a NaN)
-            out[i] = math.nan
-            continue
         pm = 0.5 * (q0 + q1)
         width = q1 - q0
         safe_w = width if width > 0 else 1.0
@@ -401,10 +410,7 @@ def _box_bound_second(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) 
     expressions it replaced, in the same order, with a NaN wherever numpy had one).
     """
     n = np.size(x0)
-    flat = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
-    sl = None if slot is None else np.broadcast_to(slot, (n,))
-    bx, by = (flat(a) for a in _xy(s.bob, sl))
-    ex, ey = (flat(a) for a in _xy(s.eve, sl))
+    flat, sl, bx, by, ex, ey = _per_box(s, n, slot)
     if sl is None:   # no discs
         disc = np.zeros((0, 3, n))
     else:
@@ -415,7 +421,7 @@ def _box_bound_second(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) 
     out = np.empty(n)
     _second_kernel(flat(x0), flat(x1), flat(y0), flat(y1), flat(p0), flat(p1), bx, by, ex, ey, disc,
                    s.h2, s.xi0, s.c_b, s.c_e, float(lam), _REL, LN2, _CHORD_MIN, out)
-    return out.reshape(np.shape(np.broadcast_to(np.asarray(x0), (n,))))
+    return out
 
 
 @njit(cache=True, inline="always", error_model="numpy")
