@@ -271,7 +271,7 @@ def _box_bound_first(s: _Slots, lam: float, x0, x1, y0, y1, p0, p1, slot=None) -
     in the same order as the numpy expressions it replaced, bit for bit on 14 million
     random boxes, 2.2-3.7 times faster; NaN wherever a term is NaN, as numpy's
     ``maximum`` propagates it)."""
-    flat, sl, bx, by, ex, ey = _per_box(s, np.size(x0), slot)
+    flat, _, bx, by, ex, ey = _per_box(s, np.size(x0), slot)
     out = np.empty(np.size(x0))
     _first_kernel(flat(x0), flat(x1), flat(y0), flat(y1), flat(p0), flat(p1), bx, by, ex, ey,
                   s.h2, s.xi0, s.c_b, s.c_e, float(lam), _REL, LN2, out)
