@@ -1,13 +1,13 @@
 """Benchmark of backend "global" against the targets of issue 10.
 
-    python benchmarks/bench_global.py [--repeat 1] [--time-limit 60] [--cases short fine]
+    python benchmarks/bench_global.py [--repeat 1] [--time-limit 60] [--cases short fine] [--tol 1e-3]
 
 ``short``: the paper's geometry at T = 25, 30, 35 s, L = 100 and 400 (the UAV turns long
 before Bob; target: certified within 1 %). ``fine``: T = 60 s, dt = 0.25 s (N = 240;
 target: within 0.1 % in <= 60 s). ``issue10``: the turning (T = 67 s) and hidden-optimum
 (T = 87 s) geometries of issue 10. Each row: the design's AESR, the certified upper
 bound, the certified gap (bound - AESR) / bound, the status (``optimal`` iff the gap is
-within tol = 1e-3 / atol = 1e-5) and the wall time (median over repeats; 2 workers for
+within tol / atol = 1e-5; ``--tol``, default 1e-3) and the wall time (median over repeats; 2 workers for
 the multi-start). The default study and the random geometries are measured with the
 harness: ``python -m compare.gap --backends nlp sca global`` and
 ``python -m compare.gap --T 60 --L 400 --schemes jtpo --backends nlp sca global --geometries 50``.
@@ -37,6 +37,8 @@ def main(argv=None) -> None:
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--time-limit", type=float, default=60.0)
     p.add_argument("--cases", nargs="+", choices=sorted(CASES), default=sorted(CASES))
+    p.add_argument("--tol", type=float, default=1e-3,
+                   help="the relative gap asked for (the short flights' target is 1e-2: certified within 1 %%)")
     args = p.parse_args(argv)
     print("| case | N | AESR | bound | cert. gap [%] | status | wall [s] | best from |")
     print("|---|---|---|---|---|---|---|---|")
@@ -46,7 +48,7 @@ def main(argv=None) -> None:
             times = []
             for _ in range(args.repeat):
                 t = time.perf_counter()
-                sol = solve(s, backend="global", time_limit=args.time_limit)
+                sol = solve(s, backend="global", time_limit=args.time_limit, tol=args.tol)
                 times.append(time.perf_counter() - t)
             name = ", ".join(f"{k}={v:g}" for k, v in kw.items() if k in ("T", "dt", "L"))
             print(f"| {name} | {s.N} | {sol.aesr:.6f} | {sol.upper_bound:.6f} | {100 * sol.certified_gap:.3f} | "

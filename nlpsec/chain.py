@@ -98,7 +98,7 @@ from .bound import _REL, _branch_and_bound, _Slots
 from .model import LN2
 from .scenario import Scenario
 
-__all__ = ["ChainRelaxation", "ChainState", "design_lambda"]
+__all__ = ["ChainRelaxation", "ChainState", "design_lambda", "split_allocations"]
 
 log = logging.getLogger(__name__)
 
@@ -729,28 +729,41 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_executor)
 
 
+def _rate_grid(scenario: Scenario, trajectory, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """(P, R): ``points`` powers [W] from 0 to P_max and the bracket of (4) at each slot of
+    ``trajectory`` and each of them (N, points) [bits/channel use]."""
+    from .model import dispersion_coefficients, distances_sq, rate_bracket
+
+    P = np.linspace(0.0, scenario.p_max, points)
+    g_b, g_e = (scenario.xi0 * P[None, :] / d[:, None] for d in distances_sq(scenario, trajectory))
+    return P, np.nan_to_num(rate_bracket(g_b, g_e, *dispersion_coefficients(scenario)), nan=0.0)
+
+
 def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int = 2001,
-                  iters: int = 80) -> float:
+                  iters: int = 80, others=()) -> float:
     """The multiplier λ [1/W] of (3a) at which the Lagrangian bound *at this trajectory*,
     λ P_bar + (1/N) Σ_n g(q_n), is smallest (g as in the module docstring; the maximum
     over P on a grid of ``points`` powers, a ternary search over [0, ``lam_hi``] of this
-    convex function of λ).
+    convex function of λ). With ``others`` (more trajectories, each (N, 2) [m]): the λ at
+    which the largest of their Lagrangian bounds is smallest (a maximum of convex
+    functions, convex too).
 
     Why: at any λ the chain's bound is at least this value at every feasible trajectory,
     the best one included, so a λ chosen for the per-slot relaxation (which lets the
     slots sit at their sets' tips) can put the chain's floor far above the optimum
     (paper geometry, T = 25 s, L = 400: λ = 2.60 from :func:`nlpsec.upper_bound` gives
-    0.1874 at the best design's trajectory, its AESR 0.1729; λ = 1.10 gives 0.1743). A
-    heuristic choice only: every λ >= 0 gives a valid bound.
+    0.1874 at the best design's trajectory, its AESR 0.1729; λ = 1.10 gives 0.1743). And
+    the floor is the largest over *all* feasible trajectories: there, at λ = 1.107, the
+    trajectory that is best for 11 slots at P_max (0.88 of the budget) has 0.174702, while
+    at λ = 1.05 neither it nor the design's reaches 0.1744 (:func:`split_allocations`
+    finds such trajectories). A heuristic choice only: every λ >= 0 gives a valid bound.
     """
-    from .model import dispersion_coefficients, distances_sq, rate_bracket
-
+    grids = [_rate_grid(scenario, q, points)[1] for q in (trajectory, *others)]
     P = np.linspace(0.0, scenario.p_max, points)
-    g_b, g_e = (scenario.xi0 * P[None, :] / d[:, None] for d in distances_sq(scenario, trajectory))
-    R = np.nan_to_num(rate_bracket(g_b, g_e, *dispersion_coefficients(scenario)), nan=0.0)   # (N, points)
 
     def dual(lam: float) -> float:
-        return lam * scenario.p_avg + float(np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0)))
+        return lam * scenario.p_avg + max(float(np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0)))
+                                          for R in grids)
 
     a, b = 0.0, float(lam_hi)
     for _ in range(iters):
@@ -761,6 +774,34 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
             a = m1
     lam = 0.5 * (a + b)
     return 0.0 if dual(0.0) <= dual(lam) else lam
+
+
+def split_allocations(scenario: Scenario, trajectory, lam: float, *, points: int = 2001,
+                      step: float = 1e-2) -> list[np.ndarray]:
+    """The powers [W] per slot that maximise the Lagrangian Σ_n max(0, R_n(P) - λ'P) at
+    this trajectory for λ' just above and just below ``lam`` (by the relative ``step``),
+    those whose mean power is not the budget P_bar (within 1e-3 of it); empty when
+    ``lam`` is 0.
+
+    Why: where the Lagrangian of one budget constraint bounds a problem whose slot rates
+    are not concave in P, its minimum over λ sits at a kink between allocations of
+    different energy (one spends less than the budget, the other more; Shapley-Folkman:
+    one slot is split between them). Each is the best allocation of its own energy, and
+    a trajectory fitted to that energy (the NLP at that budget) can have a larger
+    Lagrangian than the design's own at the same λ, which :func:`design_lambda` should
+    then see.
+    """
+    if lam <= 0:
+        return []
+    P, R = _rate_grid(scenario, trajectory, points)
+    out = []
+    for lam1 in (lam * (1.0 + step), lam * (1.0 - step)):
+        V = R - lam1 * P
+        k = np.argmax(V, axis=1)
+        alloc = np.where(V[np.arange(V.shape[0]), k] > 0, P[k], 0.0)
+        if abs(float(np.mean(alloc)) - scenario.p_avg) > 1e-3 * scenario.p_avg and np.any(alloc > 0):
+            out.append(alloc)
+    return out
 
 
 def _shrink_to_set(s: _Slots, slot: np.ndarray, cells: np.ndarray, sweeps: int = 2,

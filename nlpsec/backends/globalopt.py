@@ -22,8 +22,11 @@ The method is branch and bound on our own relaxation, with the NLP as its primal
    time is left: dynamic programming over cells of the slots' reachable sets, pruned by
    the incumbent and refined where the best chains go. It runs at its own multiplier λ,
    the one whose Lagrangian bound is smallest at the best design's trajectory
-   (:func:`nlpsec.chain.design_lambda`), with each slot's cells in a frame along that
-   trajectory's motion. Its best chain seeds another Ipopt start.
+   (:func:`nlpsec.chain.design_lambda`) and at the trajectories the NLP flies for the
+   budgets of the two allocations at that λ's kink (:func:`nlpsec.chain.split_allocations`,
+   :func:`_fitted_trajectory`): the chain's bound is at least the largest Lagrangian over
+   all trajectories. Each slot's cells lie in a frame along the best design's motion.
+   Its best chain seeds another Ipopt start.
 
 The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol), else
 ``max_iter`` with the best design and bound found; ``certified_gap`` is
@@ -42,7 +45,7 @@ import numpy as np
 from ..model import aesr as exact_aesr
 from ..model import check_feasible, secrecy_rates
 from ..scenario import Scenario
-from ..solution import Solution
+from ..solution import SOLUTION_PRESENT, Solution
 from ..trajectories import along_polyline, line_segment
 from ._common import check_init, merge_options
 
@@ -230,6 +233,22 @@ def project_path(scenario: Scenario, path, tol: float = 1e-6) -> np.ndarray | No
     return q
 
 
+def _fitted_trajectory(scenario: Scenario, trajectory, power, seed: int) -> np.ndarray | None:
+    """The NLP's trajectory [m] for the budget that ``power`` [W] spends (its mean), from
+    (``trajectory``, ``power``); None when that budget is no scenario (0 W) or the NLP
+    finds no feasible point. Used only to choose the chain's λ (:func:`nlpsec.chain.design_lambda`)."""
+    mean = float(np.mean(power))
+    if not mean > 0:
+        return None
+    try:
+        other = scenario.replace(p_avg_dbm=min(10.0 * math.log10(mean / 1e-3), scenario.p_max_dbm))
+    except ValueError:
+        return None
+    P = np.asarray(power, float) * min(1.0, other.p_avg / mean)
+    r = _solve_nlp(other, starts=1, seed=seed, workers=1, init=(trajectory, P))
+    return r.trajectory if r.status in SOLUTION_PRESENT else None
+
+
 def _solve_nlp(scenario: Scenario, **kwargs) -> Solution:
     """The NLP backend through the package facade (its public contract)."""
     from .. import solve as facade
@@ -290,7 +309,7 @@ def solve(
     """
     from .. import upper_bound  # the package facade, imported late
     from ..bound import _lambda_ceiling, _Slots
-    from ..chain import ChainRelaxation, design_lambda
+    from ..chain import ChainRelaxation, design_lambda, split_allocations
     from ..parallel import default_workers
 
     if scheme_trajectory is not None or scheme != "jtpo":
@@ -423,7 +442,14 @@ def solve(
         # design's trajectory (its floor there; the first bound's λ suits independent slots)
         inc0, q0 = max(cands, key=lambda c: c[0])[:2]
         if inc0 > 0:
-            lam_chain = design_lambda(scenario, q0, lam_hi=_lambda_ceiling(_Slots.of(scenario, feas_tol)))
+            hi = _lambda_ceiling(_Slots.of(scenario, feas_tol))
+            lam_chain = design_lambda(scenario, q0, lam_hi=hi)
+            # and at the trajectories fitted to the allocations on either side of that λ's
+            # kink: the chain's floor is the largest Lagrangian over every trajectory
+            fitted = [q for q in (_fitted_trajectory(scenario, q0, P, seed) for P in
+                                  split_allocations(scenario, q0, lam_chain) if fits()) if q is not None]
+            if fitted:
+                lam_chain = design_lambda(scenario, q0, lam_hi=hi, others=fitted)
         log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam_chain, bound.lam)
         # cells in frames along that trajectory's motion (thin along it, long across)
         # cells valued to CELL_TOL_SHARE of tol: their looseness adds at most that to the
