@@ -167,6 +167,19 @@ def test_chain_tightens_the_turning_geometry():
     assert 0.408424 <= state.value < b.value
 
 
+@pytest.mark.slow  # about 37 s on 2 cores
+def test_paper_short_flight_is_certified_within_one_percent():
+    # the paper's T = 25 s, L = 400: at the design's own λ (1.107) the trajectory fitted to
+    # 11 slots at P_max has a Lagrangian of 0.174702, above the 1 % line (0.174664), so
+    # the chain could not certify 1 % there (it stopped at 1.12 %); at the λ chosen over
+    # both trajectories it can
+    s = Scenario.paper(T=25.0, L=400.0)
+    sol = solve(s, backend="global", tol=1e-2, time_limit=60.0)
+    assert_valid_solution(sol)
+    assert sol.status == "optimal" and sol.certified_gap <= 1e-2
+    assert sol.aesr >= 0.1729 and sol.info["chain_lam"] < 1.1
+
+
 # ---- primal constructions --------------------------------------------------------------
 
 def test_via_point_design_is_feasible_and_finds_the_hidden_positive_rate():
