@@ -779,11 +779,13 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
 
 
 def split_allocations(scenario: Scenario, trajectory, lam: float, *, points: int = 2001,
-                      step: float = 1e-2) -> list[np.ndarray]:
+                      step: float = 1e-4) -> list[np.ndarray]:
     """The powers [W] per slot that maximise the Lagrangian Σ_n max(0, R_n(P) - λ'P) at
-    this trajectory for λ' just above and just below ``lam`` (by the relative ``step``),
-    those whose mean power is not the budget P_bar (within 1e-3 of it); empty when
-    ``lam`` is 0.
+    this trajectory for λ' just above and just below ``lam`` (by the relative ``step``:
+    :func:`design_lambda` finds its λ far closer than that), those whose mean power is
+    not the budget P_bar (by more than 1e-3 of it: where the Lagrangian is smooth in λ
+    the allocation's energy moves with λ continuously and both stay near P_bar; at a
+    kink, one slot's power jumps); empty when ``lam`` is 0.
 
     Why: where the Lagrangian of one budget constraint bounds a problem whose slot rates
     are not concave in P, its minimum over λ sits at a kink between allocations of

@@ -167,14 +167,27 @@ def test_chain_tightens_the_turning_geometry():
     assert 0.408424 <= state.value < b.value
 
 
-@pytest.mark.slow  # about 37 s on 2 cores
+def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajectories():
+    # the wiring of chain.design_lambda and the fitted trajectories into solve: at the
+    # paper's T = 25 s, L = 400 the chain's λ comes out near 1.05 (the design's alone:
+    # 1.107; the first bound's: 2.59), about 2 s into the run
+    s = Scenario.paper(T=25.0, L=400.0)
+    sol = solve(s, backend="global", tol=1e-2, time_limit=5.0, workers=1)
+    assert_valid_solution(sol)
+    assert sol.status in ("optimal", "max_iter") and sol.upper_bound >= sol.aesr
+    assert 1.0 < sol.info["chain_lam"] < 1.08 and sol.info["lam"] > 2.0
+
+
+# 36-44 s on a quiet 2-core machine (session 15, three runs); 53 s with another job on
+# the second core: the limit leaves room for that
+@pytest.mark.slow
 def test_paper_short_flight_is_certified_within_one_percent():
     # the paper's T = 25 s, L = 400: at the design's own λ (1.107) the trajectory fitted to
     # 11 slots at P_max has a Lagrangian of 0.174702, above the 1 % line (0.174664), so
     # the chain could not certify 1 % there (it stopped at 1.12 %); at the λ chosen over
     # both trajectories it can
     s = Scenario.paper(T=25.0, L=400.0)
-    sol = solve(s, backend="global", tol=1e-2, time_limit=60.0)
+    sol = solve(s, backend="global", tol=1e-2, time_limit=120.0)
     assert_valid_solution(sol)
     assert sol.status == "optimal" and sol.certified_gap <= 1e-2
     assert sol.aesr >= 0.1729 and sol.info["chain_lam"] < 1.1

@@ -234,9 +234,11 @@ def project_path(scenario: Scenario, path, tol: float = 1e-6) -> np.ndarray | No
 
 
 def _fitted_trajectory(scenario: Scenario, trajectory, power, seed: int) -> np.ndarray | None:
-    """The NLP's trajectory [m] for the budget that ``power`` [W] spends (its mean), from
-    (``trajectory``, ``power``); None when that budget is no scenario (0 W) or the NLP
-    finds no feasible point. Used only to choose the chain's λ (:func:`nlpsec.chain.design_lambda`)."""
+    """The NLP's trajectory [m] for the budget that ``power`` [W] spends (its mean): one
+    multi-start of the NLP backend with ``starts=1`` and ``init`` = (``trajectory``,
+    ``power``), i.e. two Ipopt starts and the local search; None when that budget is no
+    scenario (0 W) or the NLP finds no feasible point. Used only to choose the chain's λ
+    (:func:`nlpsec.chain.design_lambda`)."""
     mean = float(np.mean(power))
     if not mean > 0:
         return None
@@ -446,8 +448,15 @@ def solve(
             lam_chain = design_lambda(scenario, q0, lam_hi=hi)
             # and at the trajectories fitted to the allocations on either side of that λ's
             # kink: the chain's floor is the largest Lagrangian over every trajectory
-            fitted = [q for q in (_fitted_trajectory(scenario, q0, P, seed) for P in
-                                  split_allocations(scenario, q0, lam_chain) if fits()) if q is not None]
+            fitted = []
+            for P in split_allocations(scenario, q0, lam_chain):
+                if not fits():
+                    break
+                t = time.perf_counter()
+                q = _fitted_trajectory(scenario, q0, P, seed)
+                longest[0] = max(longest[0], time.perf_counter() - t)
+                if q is not None:
+                    fitted.append(q)
             if fitted:
                 lam_chain = design_lambda(scenario, q0, lam_hi=hi, others=fitted)
         log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam_chain, bound.lam)
