@@ -754,10 +754,11 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
     (paper geometry, T = 25 s, L = 400: λ = 2.60 from :func:`nlpsec.upper_bound` gives
     0.1874 at the best design's trajectory, its AESR 0.1729; λ = 1.10 gives 0.1743). And
     the floor is the largest over *all* feasible trajectories: there, at λ = 1.107, the
-    trajectory Ipopt fits to 11 slots at P_max (0.88 of the budget) has 0.174702, above
-    1 % of the design (0.174664); at λ = 1.052, chosen over both trajectories, Ipopt's
-    largest Lagrangian over trajectories is 0.174373 with 11 slots and with 13 alike
-    (:func:`split_allocations` finds the allocations such trajectories are fitted to). A
+    trajectory the NLP flies for 11 slots at P_max (0.88 of the budget) has 0.174702,
+    above 1 % of the design (0.174664); at λ = 1.052, chosen over the design's and the
+    fitted trajectories, those give 0.174373 with 11 slots and with 13 alike
+    (``benchmarks/lagrangian_floor.py``: Ipopt's trajectories, so lower estimates of the
+    floor; :func:`split_allocations` finds the allocations they are fitted to). A
     heuristic choice only: every λ >= 0 gives a valid bound.
     """
     grids = [_rate_grid(scenario, q, points)[1] for q in (trajectory, *others)]

@@ -1,0 +1,63 @@
+"""The Lagrangian floor of the chain relaxation at the paper's T = 25 s, L = 400.
+
+    python benchmarks/lagrangian_floor.py [--T 25] [--L 400]
+
+At any multiplier λ of the budget (3a) the chain's bound is at least the Lagrangian
+λ P_bar + (1/N) Σ_n max_P (R_n(P) - λ P)^+ (times 1 - eps) at *every* feasible
+trajectory. This prints it, on 20,001 powers per slot, at the trajectories the global
+backend chooses its λ from: the NLP's design, and the NLP's trajectories fitted to the
+allocations either side of the design's λ (``nlpsec.chain.split_allocations``,
+``globalopt._fitted_trajectory``), at the design's λ and at the chain's λ
+(``nlpsec.chain.design_lambda`` over all of them). A design's AESR / 0.99 is the bound
+a 1 % certificate needs. The trajectories are lower estimates of the floor: Ipopt's
+local optima, not a maximum over all trajectories.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from nlpsec import Scenario, solve
+from nlpsec.backends.globalopt import _fitted_trajectory
+from nlpsec.bound import _lambda_ceiling, _Slots
+from nlpsec.chain import _rate_grid, design_lambda, split_allocations
+
+
+def lagrangian(s: Scenario, trajectory, lam: float, points: int = 20001) -> float:
+    """The Lagrangian bound of (3a) at ``trajectory`` [m] and multiplier ``lam`` [1/W]
+    [bits/channel use], the maximum over ``points`` powers per slot."""
+    P, R = _rate_grid(s, trajectory, points)
+    inner = np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0))
+    return (1 - s.eps_bob) * (lam * s.p_avg + float(inner))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--T", type=float, default=25.0)
+    ap.add_argument("--L", type=float, default=400.0)
+    args = ap.parse_args()
+    s = Scenario.paper(T=args.T, L=args.L)
+    sol = solve(s, backend="nlp", seed=0)
+    q = sol.trajectory
+    print(f"design AESR {sol.aesr:.6f}, 1 % line {sol.aesr / 0.99:.6f}")
+    hi = _lambda_ceiling(_Slots.of(s, 1e-6))
+    lam0 = design_lambda(s, q, lam_hi=hi)
+    allocs = split_allocations(s, q, lam0)
+    trajs = [("design", q)]
+    for P in allocs:
+        f = _fitted_trajectory(s, q, P, seed=0)
+        name = f"fitted to {int(np.sum(P > 0))} slots on, {np.mean(P) / s.p_avg:.3f} of the budget"
+        if f is not None:
+            trajs.append((name, f))
+        else:
+            print(name + ": the NLP found no feasible point")
+    lam = design_lambda(s, q, lam_hi=hi, others=[t for _, t in trajs[1:]])
+    print(f"design's λ {lam0:.6f}, chain's λ {lam:.6f} [1/W]")
+    for name, t in trajs:
+        print(f"{name:45s} at design's λ {lagrangian(s, t, lam0):.6f}, at chain's λ {lagrangian(s, t, lam):.6f}")
+
+
+if __name__ == "__main__":
+    main()
