@@ -7,7 +7,7 @@ At any multiplier λ of the budget (3a) the chain's bound is at least the Lagran
 trajectory. This prints it, on 20,001 powers per slot, at the trajectories the global
 backend chooses its λ from: the NLP's design, and the NLP's trajectories fitted to the
 allocations either side of the design's λ (``nlpsec.chain.split_allocations``,
-``globalopt._fitted_trajectory``), at the design's λ and at the chain's λ
+``globalopt._fitted_design``), at the design's λ and at the chain's λ
 (``nlpsec.chain.design_lambda`` over all of them). A design's AESR / 0.99 is the bound
 a 1 % certificate needs. The trajectories are lower estimates of the floor: Ipopt's
 local optima, not a maximum over all trajectories.
@@ -20,7 +20,7 @@ import argparse
 import numpy as np
 
 from nlpsec import Scenario, solve
-from nlpsec.backends.globalopt import _fitted_trajectory
+from nlpsec.backends.globalopt import _fitted_design
 from nlpsec.bound import _lambda_ceiling, _Slots
 from nlpsec.chain import _rate_grid, design_lambda, split_allocations
 
@@ -47,7 +47,8 @@ def main() -> None:
     allocs = split_allocations(s, q, lam0)
     trajs = [("design", q)]
     for P in allocs:
-        f = _fitted_trajectory(s, q, P, seed=0)
+        d = _fitted_design(s, q, P, seed=0)
+        f = None if d is None else d[0]
         name = f"fitted to {int(np.sum(P > 0))} slots on, {np.mean(P) / s.p_avg:.3f} of the budget"
         if f is not None:
             trajs.append((name, f))

@@ -731,7 +731,7 @@ if hasattr(os, "register_at_fork"):
 
 def _rate_grid(scenario: Scenario, trajectory, points: int) -> tuple[np.ndarray, np.ndarray]:
     """(P, R): ``points`` powers [W] from 0 to P_max and the bracket of (4) at each slot of
-    ``trajectory`` and each of them (N, points) [bits/channel use]."""
+    ``trajectory`` and each of them (N, points) [bits/channel use], NaN read as 0."""
     from .model import dispersion_coefficients, distances_sq, rate_bracket
 
     P = np.linspace(0.0, scenario.p_max, points)
@@ -755,7 +755,9 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
     0.1874 at the best design's trajectory, its AESR 0.1729; λ = 1.10 gives 0.1743). And
     the floor is the largest over *all* feasible trajectories: there, at λ = 1.107, the
     trajectory the NLP flies for 11 slots at P_max (0.88 of the budget) has 0.174702,
-    above 1 % of the design (0.174664); at λ = 1.052, chosen over the design's and the
+    above the 1 % line AESR / 0.99 = 0.174664 (on 20,001 powers and times 1 - eps_bob,
+    as the AESR; ``dual`` below leaves that factor out, which does not move its
+    minimum); at λ = 1.052, chosen over the design's and the
     fitted trajectories, those give 0.174373 with 11 slots and with 13 alike
     (``benchmarks/lagrangian_floor.py``: Ipopt's trajectories, so lower estimates of the
     floor; :func:`split_allocations` finds the allocations they are fitted to). A
@@ -781,17 +783,19 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
 
 def split_allocations(scenario: Scenario, trajectory, lam: float, *, points: int = 2001,
                       step: float = 1e-4) -> list[np.ndarray]:
-    """The powers [W] per slot that maximise the Lagrangian Σ_n max(0, R_n(P) - λ'P) at
-    this trajectory for λ' just above and just below ``lam`` (by the relative ``step``:
-    :func:`design_lambda` finds its λ far closer than that), those whose mean power is
-    not the budget P_bar (by more than 1e-3 of it: where the Lagrangian is smooth in λ
-    the allocation's energy moves with λ continuously and both stay near P_bar; at a
-    kink, one slot's power jumps); empty when ``lam`` is 0.
+    """The powers [W] per slot that maximise the Lagrangian of (3a),
+    Σ_n max(0, R_n(P) - λ'P), at this trajectory on ``points`` powers, for λ' [1/W] just
+    above and just below ``lam`` (by the relative ``step``: :func:`design_lambda` finds
+    its λ far closer than that), in that order, those whose mean power is not the budget
+    P_bar (by more than 1e-3 of it: where the Lagrangian is smooth in λ the allocation's
+    energy moves with λ continuously and both stay near P_bar; at a kink, some slots'
+    powers jump: two mirror slots at once on the paper's T = 25 s, 11 slots at P_max
+    and 13) and that send in some slot; empty when ``lam`` is 0.
 
     Why: where the Lagrangian of one budget constraint bounds a problem whose slot rates
     are not concave in P, its minimum over λ sits at a kink between allocations of
     different energy (one spends less than the budget, the other more; Shapley-Folkman:
-    one slot is split between them). Each is the best allocation of its own energy, and
+    a convex combination of the two meets it). Each is the best allocation of its own energy, and
     a trajectory fitted to that energy (the NLP at that budget) can have a larger
     Lagrangian than the design's own at the same λ, which :func:`design_lambda` should
     then see.

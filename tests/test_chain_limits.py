@@ -267,7 +267,7 @@ def test_the_chain_lambda_sees_the_trajectories_fitted_to_the_split_allocations(
     # budget flies a trajectory whose Lagrangian at that λ is larger than the design's,
     # and design_lambda over both trajectories moves λ to where the larger of the two is
     # smallest (lower than either at the design's λ)
-    from nlpsec.backends.globalopt import _fitted_trajectory
+    from nlpsec.backends.globalopt import _fitted_design
     from nlpsec.bound import _lambda_ceiling, _Slots
     from nlpsec.chain import design_lambda, split_allocations
 
@@ -281,8 +281,10 @@ def test_the_chain_lambda_sees_the_trajectories_fitted_to_the_split_allocations(
     assert len(allocs) == 2 and means[0] < s.p_avg < means[1]
     assert all(np.all((a >= 0) & (a <= s.p_max)) for a in allocs)
     low = min(allocs, key=np.mean)
-    fitted = _fitted_trajectory(s, q, low, seed=0)
-    assert fitted is not None and check_feasible(s, fitted, np.zeros(s.N)).ok
+    d = _fitted_design(s, q, low, seed=0)
+    assert d is not None
+    fitted = d[0]
+    assert check_feasible(s, fitted, np.zeros(s.N)).ok and np.mean(d[1]) <= np.mean(low) * (1 + 1e-5)
     at_design, at_fitted = _lagrangian_at(s, q), _lagrangian_at(s, fitted)
     assert at_fitted(lam) > at_design(lam) + 1e-4
 

@@ -24,7 +24,7 @@ The method is branch and bound on our own relaxation, with the NLP as its primal
    the one whose Lagrangian bound is smallest at the best design's trajectory
    (:func:`nlpsec.chain.design_lambda`) and at the trajectories the NLP flies for the
    budgets of the two allocations at that λ's kink (:func:`nlpsec.chain.split_allocations`,
-   :func:`_fitted_trajectory`): the chain's bound is at least the largest Lagrangian over
+   :func:`_fitted_design`): the chain's bound is at least the largest Lagrangian over
    all trajectories. Each slot's cells lie in a frame along the best design's motion.
    Its best chain seeds another Ipopt start.
 
@@ -233,12 +233,14 @@ def project_path(scenario: Scenario, path, tol: float = 1e-6) -> np.ndarray | No
     return q
 
 
-def _fitted_trajectory(scenario: Scenario, trajectory, power, seed: int) -> np.ndarray | None:
-    """The NLP's trajectory [m] for the budget that ``power`` [W] spends (its mean): one
-    multi-start of the NLP backend with ``starts=1`` and ``init`` = (``trajectory``,
-    ``power``), i.e. two Ipopt starts and the local search; None when that budget is no
-    scenario (0 W) or the NLP finds no feasible point. Used only to choose the chain's λ
-    (:func:`nlpsec.chain.design_lambda`)."""
+def _fitted_design(scenario: Scenario, trajectory, power, seed: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The NLP's design (trajectory [m], powers [W]) for the budget that ``power`` [W]
+    spends (its mean, capped at P_max): one multi-start of the NLP backend with
+    ``starts=1`` and ``init`` = (``trajectory``, ``power`` scaled down to the budget
+    where rounding put it above), i.e. two Ipopt starts and the local search; None when
+    that budget is no scenario (0 W) or the NLP finds no feasible point. Its trajectory
+    chooses the chain's λ (:func:`nlpsec.chain.design_lambda`); the design is feasible
+    for that budget only, and a candidate where that budget is at most P_bar."""
     mean = float(np.mean(power))
     if not mean > 0:
         return None
@@ -248,7 +250,7 @@ def _fitted_trajectory(scenario: Scenario, trajectory, power, seed: int) -> np.n
         return None
     P = np.asarray(power, float) * min(1.0, other.p_avg / mean)
     r = _solve_nlp(other, starts=1, seed=seed, workers=1, init=(trajectory, P))
-    return r.trajectory if r.status in SOLUTION_PRESENT else None
+    return (r.trajectory, r.power) if r.status in SOLUTION_PRESENT else None
 
 
 def _solve_nlp(scenario: Scenario, **kwargs) -> Solution:
@@ -292,9 +294,11 @@ def solve(
         max(tol * upper_bound, atol). ``time_limit`` [s] (default 60) covers the whole
         run: the first bound gets up to half of it (``BOUND_SHARE``; a looser but valid
         bound when it is cut), the multi-start stops taking new starts at
-        ``SEARCH_SHARE`` of it, and the SCA, the seeded starts and the chain relaxation
-        run while it lasts (an Ipopt solve starts only if the longest one so far still
-        fits); then the status is ``max_iter``. ``chain`` (default
+        ``SEARCH_SHARE`` of it, and the SCA, the seeded starts, the NLP solves that
+        choose the chain's λ (:func:`_fitted_design`) and the chain relaxation run while
+        it lasts (an Ipopt solve starts only if the longest one so far still fits, those
+        for λ only if it also leaves the chain's reserve); then the status is
+        ``max_iter``. ``chain`` (default
         True) turns the chain relaxation on; ``sca`` (default True) adds the paper's
         Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
         ``seeds`` (default 4): how many of the
@@ -448,15 +452,20 @@ def solve(
             lam_chain = design_lambda(scenario, q0, lam_hi=hi)
             # and at the trajectories fitted to the allocations on either side of that λ's
             # kink: the chain's floor is the largest Lagrangian over every trajectory
+            # (each an NLP solve, within the chain's share of the time; its designs are
+            # candidates too: the one of a budget below P_bar as it is, and each
+            # trajectory with the budget's powers)
             fitted = []
             for P in split_allocations(scenario, q0, lam_chain):
-                if not fits():
+                if time.perf_counter() + longest[0] >= deadline - CHAIN_RESERVE * limit:
                     break
                 t = time.perf_counter()
-                q = _fitted_trajectory(scenario, q0, P, seed)
+                d = _fitted_design(scenario, q0, P, seed)
                 longest[0] = max(longest[0], time.perf_counter() - t)
-                if q is not None:
-                    fitted.append(q)
+                if d is not None:
+                    fitted.append(d[0])
+                    consider(*d, "fitted to a split allocation")
+                    consider(d[0], budget_power(scenario, d[0]), "fitted to a split allocation, budget power")
             if fitted:
                 lam_chain = design_lambda(scenario, q0, lam_hi=hi, others=fitted)
         log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam_chain, bound.lam)
