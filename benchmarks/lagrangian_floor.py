@@ -8,7 +8,7 @@ trajectory. This prints it, on 20,001 powers per slot, at the trajectories the g
 backend chooses its λ from: the NLP's design, and the NLP's trajectories fitted to the
 allocations either side of the design's λ (``nlpsec.chain.split_allocations``,
 ``globalopt._fitted_design``), at the design's λ and at the chain's λ
-(``nlpsec.chain.design_lambda`` over all of them). A design's AESR / 0.99 is the bound
+(``nlpsec.chain.design_lambda`` over all of them; ``nlpsec.chain.lagrangian_bound``). A design's AESR / 0.99 is the bound
 a 1 % certificate needs. The trajectories are lower estimates of the floor: Ipopt's
 local optima, not a maximum over all trajectories.
 """
@@ -22,15 +22,7 @@ import numpy as np
 from nlpsec import Scenario, solve
 from nlpsec.backends.globalopt import _fitted_design
 from nlpsec.bound import _lambda_ceiling, _Slots
-from nlpsec.chain import _rate_grid, design_lambda, split_allocations
-
-
-def lagrangian(s: Scenario, trajectory, lam: float, points: int = 20001) -> float:
-    """The Lagrangian bound of (3a) at ``trajectory`` [m] and multiplier ``lam`` [1/W]
-    [bits/channel use], the maximum over ``points`` powers per slot."""
-    P, R = _rate_grid(s, trajectory, points)
-    inner = np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0))
-    return (1 - s.eps_bob) * (lam * s.p_avg + float(inner))
+from nlpsec.chain import design_lambda, lagrangian_bound, split_allocations
 
 
 def main() -> None:
@@ -48,16 +40,16 @@ def main() -> None:
     trajs = [("design", q)]
     for P in allocs:
         d = _fitted_design(s, q, P, seed=0)
-        f = None if d is None else d[0]
         name = f"fitted to {int(np.sum(P > 0))} slots on, {np.mean(P) / s.p_avg:.3f} of the budget"
-        if f is not None:
-            trajs.append((name, f))
+        if d is not None:
+            trajs.append((name, d[0]))
         else:
             print(name + ": the NLP found no feasible point")
     lam = design_lambda(s, q, lam_hi=hi, others=[t for _, t in trajs[1:]])
     print(f"design's λ {lam0:.6f}, chain's λ {lam:.6f} [1/W]")
     for name, t in trajs:
-        print(f"{name:45s} at design's λ {lagrangian(s, t, lam0):.6f}, at chain's λ {lagrangian(s, t, lam):.6f}")
+        at0, at = (lagrangian_bound(s, t, x, points=20001) for x in (lam0, lam))
+        print(f"{name:45s} at design's λ {at0:.6f}, at chain's λ {at:.6f}")
 
 
 if __name__ == "__main__":

@@ -98,7 +98,7 @@ from .bound import _REL, _branch_and_bound, _Slots
 from .model import LN2
 from .scenario import Scenario
 
-__all__ = ["ChainRelaxation", "ChainState", "design_lambda", "split_allocations"]
+__all__ = ["ChainRelaxation", "ChainState", "design_lambda", "lagrangian_bound", "split_allocations"]
 
 log = logging.getLogger(__name__)
 
@@ -739,6 +739,21 @@ def _rate_grid(scenario: Scenario, trajectory, points: int) -> tuple[np.ndarray,
     return P, np.nan_to_num(rate_bracket(g_b, g_e, *dispersion_coefficients(scenario)), nan=0.0)
 
 
+def _dual(scenario: Scenario, P: np.ndarray, R: np.ndarray, lam: float) -> float:
+    """λ P_bar + (1/N) Σ_n max(0, max_P R_n(P) - λ P) on the grid (P, R) of
+    :func:`_rate_grid`, λ [1/W]: the Lagrangian of (3a) at one trajectory, without the
+    factor 1 - eps_bob [bits/channel use]."""
+    return lam * scenario.p_avg + float(np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0)))
+
+
+def lagrangian_bound(scenario: Scenario, trajectory, lam: float, *, points: int = 2001) -> float:
+    """(1 - eps_bob) times the Lagrangian of (3a) at ``trajectory`` ((N, 2) [m]) and
+    multiplier ``lam`` [1/W], on ``points`` powers per slot [bits/channel use]: at least
+    the AESR (4) of every design that flies this trajectory within the budget (weak
+    duality, up to the grid); what :func:`design_lambda` minimises, less that factor."""
+    return (1.0 - scenario.eps_bob) * _dual(scenario, *_rate_grid(scenario, trajectory, points), lam)
+
+
 def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int = 2001,
                   iters: int = 80, others=()) -> float:
     """The multiplier λ [1/W] of (3a) at which the Lagrangian bound *at this trajectory*,
@@ -756,19 +771,17 @@ def design_lambda(scenario: Scenario, trajectory, *, lam_hi: float, points: int 
     the floor is the largest over *all* feasible trajectories: there, at λ = 1.107, the
     trajectory the NLP flies for 11 slots at P_max (0.88 of the budget) has 0.174702,
     above the 1 % line AESR / 0.99 = 0.174664 (on 20,001 powers and times 1 - eps_bob,
-    as the AESR; ``dual`` below leaves that factor out, which does not move its
-    minimum); at λ = 1.052, chosen over the design's and the
+    as the AESR, :func:`lagrangian_bound`; the search below leaves that factor out,
+    which does not move its minimum); at λ = 1.052, chosen over the design's and the
     fitted trajectories, those give 0.174373 with 11 slots and with 13 alike
     (``benchmarks/lagrangian_floor.py``: Ipopt's trajectories, so lower estimates of the
     floor; :func:`split_allocations` finds the allocations they are fitted to). A
     heuristic choice only: every λ >= 0 gives a valid bound.
     """
-    grids = [_rate_grid(scenario, q, points)[1] for q in (trajectory, *others)]
-    P = np.linspace(0.0, scenario.p_max, points)
+    grids = [_rate_grid(scenario, q, points) for q in (trajectory, *others)]
 
     def dual(lam: float) -> float:
-        return lam * scenario.p_avg + max(float(np.mean(np.maximum(np.max(R - lam * P, axis=1), 0.0)))
-                                          for R in grids)
+        return max(_dual(scenario, P, R, lam) for P, R in grids)
 
     a, b = 0.0, float(lam_hi)
     for _ in range(iters):

@@ -256,6 +256,9 @@ def test_design_lambda_minimises_the_lagrangian_at_the_trajectory(design25):
     lagrangian = _lagrangian_at(s, sol.trajectory)
     at = lagrangian(lam)
     assert at >= sol.aesr - 1e-9
+    from nlpsec.chain import lagrangian_bound   # the package's own, on the same grid
+
+    assert lagrangian_bound(s, sol.trajectory, lam, points=4001) == pytest.approx(at, rel=1e-12)
     for other in np.linspace(0, 3 * lam, 31):
         assert at <= lagrangian(other) + 1e-6
     assert lagrangian(2.6) > at + 0.01

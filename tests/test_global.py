@@ -178,8 +178,9 @@ def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajector
     assert 1.0 < sol.info["chain_lam"] < 1.08 and sol.info["lam"] > 2.0
 
 
-# 36-44 s on a quiet 2-core machine (session 15, three runs); 53 s with another job on
-# the second core: the limit leaves room for that
+# 43 s at this limit on a quiet 2-core machine (session 15); at time_limit=60 the same
+# solve certified in 10 of 11 runs (35-55 s) and once stopped at 1.026 %, and took 53 s
+# with another job on the second core (session 14): the limit leaves room for that
 @pytest.mark.slow
 def test_paper_short_flight_is_certified_within_one_percent():
     # the paper's T = 25 s, L = 400: at the design's own λ (1.107) the trajectory fitted to
