@@ -92,9 +92,10 @@ from .scenario import Scenario
 __all__ = ["Bound", "BOUND_STATUSES", "upper_bound"]
 
 #: ``optimal``: the branch and bound of every slot at the reported λ closed to the
-#: tolerance. ``max_iter``: a limit stopped it; the value is still a valid (looser)
-#: bound. ``solver_error``: a non-finite number appeared; ``value`` is inf.
-BOUND_STATUSES = ("optimal", "max_iter", "solver_error")
+#: tolerance. ``max_iter``: a box or round limit stopped it, ``time_limit``: the clock
+#: did; either way the value is still a valid (looser) bound. ``solver_error``: a
+#: non-finite number appeared; ``value`` is inf.
+BOUND_STATUSES = ("optimal", "max_iter", "time_limit", "solver_error")
 
 # Relative outward-rounding margin on every computed quantity (numpy's elementary
 # functions are accurate to a few ulps, 2.2e-16 each; this is 10^5 times that).
@@ -838,7 +839,7 @@ def upper_bound(
     time_limit : float, optional
         Wall-clock limit [s]. When it is spent, the λ search and the pivot search stop
         and each branch and bound counts its open boxes at their box bounds: the value
-        is still a valid (looser) bound, with status ``max_iter``.
+        is still a valid (looser) bound, with status ``time_limit``.
 
     Returns
     -------
@@ -940,7 +941,7 @@ def upper_bound(
         status, message = "solver_error", "a non-finite bound appeared"
         value = math.inf
     elif out_of_time():
-        status, message = "max_iter", f"the time limit of {time_limit:g} s was spent; the bound is valid but looser"
+        status, message = "time_limit", f"the time limit of {time_limit:g} s was spent; the bound is valid but looser"
     elif not closed:
         status, message = "max_iter", "a branch and bound hit max_boxes or max_rounds; the bound is valid but looser"
     else:

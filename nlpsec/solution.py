@@ -15,6 +15,7 @@ from .scenario import Scenario
 __all__ = [
     "STATUSES",
     "SOLUTION_PRESENT",
+    "LIMIT_REACHED",
     "StartResult",
     "StartRecord",
     "SolverStats",
@@ -23,9 +24,21 @@ __all__ = [
 ]
 
 #: Every ``Solution.status`` is one of these; the solver's own words go in ``message``.
-STATUSES = ("optimal", "inaccurate", "max_iter", "infeasible", "solver_error")
+#:
+#: ``optimal``: the design is certified within the requested tolerance of the global
+#: optimum (only a backend that computes a certified bound, ``"global"``, says this);
+#: ``local_optimum``: a local method converged (Ipopt's KKT point, Algorithm 1's
+#: fractional increase below tau): nothing is known about the global optimum;
+#: ``inaccurate``: converged to a looser, acceptable tolerance; ``max_iter``: an
+#: iteration or work limit ended the run first (the same on every machine);
+#: ``time_limit``: the wall clock ended the run first (the result may differ between
+#: machines and runs); ``infeasible``: no feasible point was returned;
+#: ``solver_error``: the solver failed.
+STATUSES = ("optimal", "local_optimum", "inaccurate", "max_iter", "time_limit", "infeasible", "solver_error")
 #: Statuses whose point converged (to the solver's tolerance or an acceptable one).
-SOLUTION_PRESENT = frozenset({"optimal", "inaccurate"})
+SOLUTION_PRESENT = frozenset({"optimal", "local_optimum", "inaccurate"})
+#: Statuses of a run that a limit ended before it converged or was certified.
+LIMIT_REACHED = frozenset({"max_iter", "time_limit"})
 
 #: Two local optima are "the same" when their AESRs agree to this relative tolerance.
 LOCAL_OPTIMUM_RTOL = 1e-6

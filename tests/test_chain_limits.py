@@ -17,7 +17,7 @@ from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 
 def test_a_cut_bound_is_valid_and_says_so(paper42):
     b = upper_bound(paper42, time_limit=0.05)
-    assert b.status == "max_iter" and "time limit" in b.message
+    assert b.status == "time_limit" and "time limit" in b.message
     assert b.params["time_limit"] == 0.05
     assert math.isfinite(b.value)
     best = max(aesr(paper42, q, p) for q, p in random_designs(paper42, np.random.default_rng(3), 20))
@@ -48,10 +48,10 @@ def test_global_within_a_short_limit_returns_a_covered_design(paper42):
     # half of the 3 s, is cut, and says so
     sol = solve(paper42, backend="global", time_limit=3.0, bound_options={"pivot_evals": 384})
     assert_valid_solution(sol)
-    assert sol.status == "max_iter"         # 0.1 % at T = 42 s is not certified in 3 s
+    assert sol.status == "time_limit"       # 0.1 % at T = 42 s is not certified in 3 s
     assert sol.upper_bound >= sol.aesr > 0.0
     assert sol.certified_gap == pytest.approx((sol.upper_bound - sol.aesr) / sol.upper_bound)
-    assert sol.info["bound_status"] == "max_iter"
+    assert sol.info["bound_status"] == "time_limit"
 
 
 def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):

@@ -183,7 +183,7 @@ def test_cli_solve_json_to_stdout(capsys):
                      "--json", "-"]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)  # stdout holds the JSON only
-    assert doc["status"] == "optimal" and doc["aesr"] > 0
+    assert doc["status"] == "local_optimum" and doc["aesr"] > 0
     assert "AESR:" in captured.err
 
 

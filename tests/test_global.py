@@ -174,7 +174,7 @@ def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajector
     s = Scenario.paper(T=25.0, L=400.0)
     sol = solve(s, backend="global", tol=1e-2, time_limit=5.0, workers=1)
     assert_valid_solution(sol)
-    assert sol.status in ("optimal", "max_iter") and sol.upper_bound >= sol.aesr
+    assert sol.status in ("optimal", "time_limit") and sol.upper_bound >= sol.aesr
     assert 1.0 < sol.info["chain_lam"] < 1.08 and sol.info["lam"] > 2.0
 
 
@@ -256,7 +256,7 @@ def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design(shar
     assert_valid_solution(sol)
     assert sol.aesr >= v
     assert sol.upper_bound >= sol.aesr
-    assert sol.status in ("optimal", "max_iter")
+    assert sol.status in ("optimal", "time_limit")
 
 
 def test_global_on_the_turning_geometry_keeps_the_nlp_value_and_a_valid_bound(shared_bounds):

@@ -25,7 +25,7 @@ def test_tiny_study_writes_every_file(tmp_path, capsys, shared_bounds):
     assert len(rows) == 3 * 2  # schemes x backends
     assert {(r["scheme"], r["backend"]) for r in rows} == {(s, b) for s in ("jtpo", "poft", "ftp-inf") for b in ("nlp", "sca")}
     for r in rows:
-        assert r["status"] in ("optimal", "inaccurate")
+        assert r["status"] in ("local_optimum", "inaccurate", "optimal")
         assert float(r["aesr"]) > 0.7
         assert r["gap_pct"] != ""
         # the certified bound is above every design, so every certified gap is >= 0

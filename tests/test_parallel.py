@@ -33,7 +33,7 @@ def _env():
 def _check(proc, expected):
     assert proc.returncode == 0, proc.stderr
     lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines() if line.startswith(("AESR ", "POOL ")))
-    assert lines["AESR"] == f"{expected!r} optimal"
+    assert lines["AESR"] == f"{expected!r} local_optimum"
     assert int(lines["POOL"]) == 2  # the solve ran on two workers
     assert "Traceback" not in proc.stderr and "Error" not in proc.stderr
 
@@ -73,7 +73,7 @@ def test_repl(tmp_path):
     in_process = nlpsec.solve(Scenario.paper(T=42.0), starts=2, workers=1, polish=0).aesr
     assert proc.returncode == 0, proc.stderr
     lines = dict(line.split(" ", 1) for line in proc.stdout.splitlines() if line.startswith(("AESR ", "POOL ")))
-    assert lines == {"AESR": f"{in_process!r} optimal", "POOL": "2"}
+    assert lines == {"AESR": f"{in_process!r} local_optimum", "POOL": "2"}
     assert "Traceback" not in proc.stderr
 
 
@@ -116,7 +116,7 @@ def test_pool_failure_is_not_a_solver_status(monkeypatch, paper42):
     monkeypatch.setattr(parallel.sys, "executable", "/nonexistent/python")
     with pytest.warns(RuntimeWarning, match="cannot start a worker process"):
         sol = nlpsec.solve(paper42, starts=3, workers=2, polish=0)
-    assert sol.status == "optimal" and sol.aesr > 0.8
+    assert sol.status == "local_optimum" and sol.aesr > 0.8
 
 
 def test_fn_from_main_runs_here_with_a_warning():

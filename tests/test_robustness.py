@@ -49,7 +49,7 @@ def test_degenerate_geometries(backend, name):
         assert_valid_solution(sol)
         if name == "eve_at_bob":  # Eve hears exactly what Bob hears: nothing is secret
             assert sol.aesr == 0.0
-            assert sol.status == "optimal"
+            assert sol.status == "local_optimum"
 
 
 INVALID = {

@@ -71,7 +71,7 @@ def test_algorithm1_is_the_same_with_either_formulation(paper42):
     _, q, P = initial_guess(paper42, 0, 0)
     a = algorithm1(paper42, q, P, formulation="clarabel")
     b = algorithm1(paper42, q, P, formulation="cvxpy")
-    assert a["status"] == b["status"] == "optimal"
+    assert a["status"] == b["status"] == "local_optimum"
     assert a["iterations"] == b["iterations"]
     # per-subproblem differences of 1e-8 that the early iterations amplify to ~1e-6 (as
     # test_sca's rebuild test); the converged values agree to ~1e-9

@@ -29,7 +29,7 @@ The method is branch and bound on our own relaxation, with the NLP as its primal
    Its best chain seeds another Ipopt start.
 
 The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol), else
-``max_iter`` with the best design and bound found; ``certified_gap`` is
+``time_limit`` with the best design and bound found; ``certified_gap`` is
 (upper_bound - aesr) / upper_bound, or 0.0 when upper_bound <= atol.
 """
 
@@ -298,7 +298,7 @@ def solve(
         choose the chain's λ (:func:`_fitted_design`) and the chain relaxation run while
         it lasts (an Ipopt solve starts only if the longest one so far still fits, those
         for λ only if it also leaves the chain's reserve); then the status is
-        ``max_iter``. ``chain`` (default
+        ``time_limit``. ``chain`` (default
         True) turns the chain relaxation on; ``sca`` (default True) adds the paper's
         Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal search;
         ``seeds`` (default 4): how many of the
@@ -511,7 +511,7 @@ def solve(
         message = f"best design from {how}; the bound {ub:.6g} is below its AESR {value:.6g} (a bug: please report)"
     elif math.isfinite(ub):
         gap = 0.0 if ub <= atol else max((ub - value) / ub, 0.0)
-        status = "optimal" if ub - value <= max(tol * ub, atol) else "max_iter"
+        status = "optimal" if ub - value <= max(tol * ub, atol) else "time_limit"
         message = (f"best design from {how}; bound {ub:.6g} ({bound.status}"
                    + (f", chain {chain_state.rounds} rounds" if chain_state else "") + ")")
         ub_out, gap_out = float(ub), float(gap)

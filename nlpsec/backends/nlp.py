@@ -57,11 +57,11 @@ __all__ = ["solve", "run_start", "refine", "NLPParams", "IPOPT_DEFAULTS"]
 log = logging.getLogger(__name__)
 
 _IPOPT_STATUS = {
-    "Solve_Succeeded": "optimal",
+    "Solve_Succeeded": "local_optimum",
     "Solved_To_Acceptable_Level": "inaccurate",
     "Maximum_Iterations_Exceeded": "max_iter",
-    "Maximum_CpuTime_Exceeded": "max_iter",
-    "Maximum_WallTime_Exceeded": "max_iter",
+    "Maximum_CpuTime_Exceeded": "time_limit",
+    "Maximum_WallTime_Exceeded": "time_limit",
     "Infeasible_Problem_Detected": "infeasible",
 }
 

@@ -705,7 +705,7 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
             # the paper's rule: the fractional increase is below tau (a decrease is one);
             # Algorithm 1 does not decrease in exact arithmetic, so a decrease is the
             # subproblems' tolerance and the better iterate, the previous one, is kept
-            status, message = "optimal", f"fractional AESR increase below tau = {tau:g}"
+            status, message = "local_optimum", f"fractional AESR increase below tau = {tau:g}"
             if new_value >= value:
                 q, p, value = q_new, p_new, new_value
             else:
@@ -716,7 +716,7 @@ def algorithm1(scenario: Scenario, q0, P0, *, fixed_trajectory: bool = False, ma
     # check) and counted; the run is "inaccurate" only if its last iteration was
     n_inacc = sum(1 for h in history for k in ("trajectory_status", "power_status") if h.get(k) == "optimal_inaccurate")
     last = history[-1]
-    if status == "optimal" and "optimal_inaccurate" in (last.get("trajectory_status"), last.get("power_status")):
+    if status == "local_optimum" and "optimal_inaccurate" in (last.get("trajectory_status"), last.get("power_status")):
         status, message = "inaccurate", message + "; the last subproblem was optimal_inaccurate"
     return {"q": q, "P": p * scenario.p_max, "aesr": value, "status": status, "message": message,
             "iterations": len(history) - 1, "history": history, "decreases": decreases,
