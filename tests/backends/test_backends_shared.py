@@ -18,7 +18,7 @@ from nlpsec.starts import initial_guess
 
 from conftest import assert_valid_solution, solved
 
-# The multi-start backends; "global" wraps them (its own guarantees: tests/test_global.py).
+# The multi-start backends; "global" wraps them (its own guarantees: tests/backends/test_global.py).
 MULTISTART = [b for b in BACKENDS if b != "global"]
 
 # Small runs: the behaviour, not the optimum, is under test.
