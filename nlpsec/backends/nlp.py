@@ -26,12 +26,25 @@ Scaling: lengths in units of H (so d^2 >= 1), centred between q_start and q_end;
 power in units of P_max; the speed constraint (1a) written as
 (|q[n+1] - q[n]|^2 / (v_max dt)^2 - 1) * v_max dt / H <= 0, whose gradient is of order
 one for every dt (the plain squared move over (v_max dt)^2 has gradients of order
-H / (v_max dt), 100 at N = 600, where Ipopt then needed 186 iterations instead of 70).
+H / (v_max dt), which grows as dt shrinks and makes Ipopt take many more iterations).
 Ipopt then sees numbers of order one (:class:`nlpsec.scaling.ScaledScenario`, shared with
 the SCA). One ``nlpsol`` is built per slot count N and Ipopt option set and cached in
 each process; everything scenario-specific is the parameter vector ``p`` (named fields
 of :class:`NLPParams`), the bounds and the initial guess. The rate is
-:func:`nlpsec.model.rate_bracket_expr` itself, evaluated on CasADi symbols.
+:func:`nlpsec.model.rate_bracket_expr` itself, evaluated on CasADi symbols; above
+``_SX_UP_TO`` slots as one slot's expressions mapped over N (:func:`_mapped_problem`),
+so building the solver costs the same at every N.
+
+Fine time steps
+---------------
+With N > 2 ``coarse`` slots (default 60) and the trajectory free, the starts and the
+local search run on ``coarse`` slots (dt = T / coarse): which slots transmit, the
+discrete choice that separates the local optima, is decided there, where a solve costs
+a fraction of one on N slots. Only the chosen points (the distinct results of the local
+search) are refined onto N (:func:`_lift`, through 10 x coarse, 100 x coarse, ... slots),
+so a run makes one N-slot solve per chosen point, not one per start. The starts are
+reported on N (their coarse point resampled, feasible, valued by the exact model) with
+``info["grid_N"]``, the slot count they were solved on; see :func:`run_start`.
 
 Multi-start, ``init`` and the choice of the best point are :mod:`nlpsec.multistart`'s;
 this module solves one start (:func:`run_start`) and refines (:func:`refine`).
@@ -67,7 +80,7 @@ _IPOPT_STATUS = {
 
 #: Ipopt options of every solve (``ipopt=`` adds to or overrides them). The variables
 #: are scaled by hand (module docstring); Ipopt's gradient-based scaling, computed once
-#: at the start, made N = 600 fail in restoration.
+#: from the starting point, sent fine grids (N = 600) into restoration and failure.
 IPOPT_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "constr_viol_tol": 1e-9, "nlp_scaling_method": "none"}
 
 _DEFAULTS = {"ipopt": None, "polish": 6, "verbose": False, "coarse": 60}
@@ -75,6 +88,12 @@ _DEFAULTS = {"ipopt": None, "polish": 6, "verbose": False, "coarse": 60}
 # Ipopt's initial barrier parameter for a start that is already near a solution (the
 # resampled coarse solution): the default 0.1 first pushes the point away from it.
 _WARM_MU_INIT = 1e-5
+
+# The barrier of a refinement level that starts from the previous level's point and
+# multipliers (:func:`_lift`): that point is within the discretisation error of the
+# solution, and a larger barrier first pushes it back into the interior, which costs
+# iterations on the finest and most expensive grid (benchmarks/bench_nlp.py).
+_LIFT_MU_INIT = 1e-8
 
 # A re-solve of the local search (:func:`_polish`) starts from a converged point and its
 # multipliers: Ipopt takes both (``warm_start_init_point``) and pushes them off their
@@ -162,14 +181,46 @@ def _unpack(sc: ScaledScenario, x) -> tuple[np.ndarray, np.ndarray]:
     return q, P
 
 
-def _build_solver(N: int, settings: IpoptSettings, warm: bool | str = False):
-    """Problem (7) for N slots as a CasADi ``nlpsol`` (Ipopt, exact Hessian).
+def _slot_functions(ca):
+    """One slot's bracket of (4) as CasADi functions of z = (x, y, s) and ``p``
+    (:class:`NLPParams`): the rate; the rate and its gradient in z; the upper triangle
+    of its Hessian in z as a 6-vector (xx, xy, yy, xs, ys, ss)."""
+    z = ca.SX.sym("z", 3)
+    p, par = NLPParams.symbols(ca)
+    x, y, s = z[0], z[1], z[2]
+    d2_b = (x - par.bob_x) ** 2 + (y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
+    d2_e = (x - par.eve_x) ** 2 + (y - par.eve_y) ** 2 + 1.0
+    g_b = par.gain * s**2 / d2_b  # eq. (5)
+    g_e = par.gain * s**2 / d2_e
+    # sqrt(gamma) = s sqrt(g) / d: smooth at s = 0 (see the module docstring)
+    root_b = s * ca.sqrt(par.gain) / ca.sqrt(d2_b)
+    root_e = s * ca.sqrt(par.gain) / ca.sqrt(d2_e)
+    rate = rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
+    hess, grad = ca.hessian(rate, z)
+    triu = ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1], hess[0, 2], hess[1, 2], hess[2, 2])
+    return (ca.Function("rate", [z, p], [rate]), ca.Function("rate_grad", [z, p], [rate, grad]),
+            ca.Function("rate_hess", [z, p], [triu]))
 
-    ``warm`` starts Ipopt's barrier at ``_WARM_MU_INIT`` instead of 0.1; ``warm="duals"``
-    also takes the initial multipliers (``lam_x0``, ``lam_g0``, :data:`_DUAL_WARM_OPTIONS`).
-    """
-    import casadi as ca
 
+def _sparse(ca, n_rows: int, n_cols: int, rows, cols, values):
+    """The MX matrix with entries ``values`` (an MX column, in the order of ``rows``,
+    ``cols``) at (rows, cols): one gather into CasADi's column-major order."""
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((rows, cols))
+    pattern = ca.Sparsity.triplet(n_rows, n_cols, rows[order].tolist(), cols[order].tolist())
+    return ca.MX(pattern, values[order.tolist()])
+
+
+#: Up to this N the NLP is one SX graph of all slots (:func:`_sx_problem`): quick to
+#: build at these sizes, and the arithmetic every result at the default N = 60 was
+#: computed with. Above it, the graph of one slot mapped over N (:func:`_mapped_problem`).
+#: Both evaluate the same functions (to rounding: they agree to ~1e-15).
+_SX_UP_TO = 120
+
+
+def _sx_problem(ca, N: int) -> tuple[dict, dict]:
+    """(7) as one SX expression graph of all N slots; CasADi differentiates it
+    (gradient, Jacobian, Hessian of the Lagrangian). (nlp dict, extra nlpsol options)."""
     X, Y, S = ca.SX.sym("x", N), ca.SX.sym("y", N), ca.SX.sym("s", N)
     p, par = NLPParams.symbols(ca)
     d2_b = (X - par.bob_x) ** 2 + (Y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
@@ -184,12 +235,97 @@ def _build_solver(N: int, settings: IpoptSettings, warm: bool | str = False):
     # (1a) as (|dq|^2 / step^2 - 1) * step / H <= 0: its gradient is O(1) for any step
     speed = (((X[1:] - X[:-1]) ** 2 + (Y[1:] - Y[:-1]) ** 2) * par.inv_step2 - 1.0) / ca.sqrt(par.inv_step2)
     avg_power = ca.sum1(S**2) / N  # (3a)
-    nlp = {"x": ca.vertcat(X, Y, S), "p": p, "f": f, "g": ca.vertcat(speed, avg_power)}
-    opts = {"print_time": False, "ipopt.print_level": 5 if settings.verbose else 0, "ipopt.sb": "yes"}
+    return {"x": ca.vertcat(X, Y, S), "p": p, "f": f, "g": ca.vertcat(speed, avg_power)}, {}
+
+
+def _slot_functions(ca):
+    """One slot's bracket of (4) as CasADi functions of z = (x, y, s) and ``p``
+    (:class:`NLPParams`), the expressions of :func:`_sx_problem` for one slot: the rate;
+    the rate and its gradient in z; the upper triangle of its Hessian in z as a 6-vector
+    (xx, xy, yy, xs, ys, ss)."""
+    z = ca.SX.sym("z", 3)
+    p, par = NLPParams.symbols(ca)
+    x, y, s = z[0], z[1], z[2]
+    d2_b = (x - par.bob_x) ** 2 + (y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
+    d2_e = (x - par.eve_x) ** 2 + (y - par.eve_y) ** 2 + 1.0
+    g_b = par.gain * s**2 / d2_b  # eq. (5)
+    g_e = par.gain * s**2 / d2_e
+    root_b = s * ca.sqrt(par.gain) / ca.sqrt(d2_b)
+    root_e = s * ca.sqrt(par.gain) / ca.sqrt(d2_e)
+    rate = rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
+    hess, grad = ca.hessian(rate, z)
+    triu = ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1], hess[0, 2], hess[1, 2], hess[2, 2])
+    return (ca.Function("rate", [z, p], [rate]), ca.Function("rate_grad", [z, p], [rate, grad]),
+            ca.Function("rate_hess", [z, p], [triu]))
+
+
+def _sparse(ca, n_rows: int, n_cols: int, rows, cols, values):
+    """The MX matrix with entries ``values`` (an MX column, in the order of the index
+    arrays ``rows``, ``cols``): one gather into CasADi's column-major order."""
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((rows, cols))
+    pattern = ca.Sparsity.triplet(n_rows, n_cols, rows[order].tolist(), cols[order].tolist())
+    return ca.MX(pattern, values[order.tolist()])
+
+
+def _mapped_problem(ca, N: int) -> tuple[dict, dict]:
+    """(7) with one slot's SX expressions (:func:`_slot_functions`) mapped over the N
+    slots (``Function.map``): the objective, its gradient and the rate's part of the
+    Hessian of the Lagrangian. (1a) and (3a), quadratic in the variables, and their
+    derivatives are written out as vector expressions whose sparsity is built in numpy,
+    and passed to ``nlpsol`` as ``grad_f``, ``jac_g`` and ``hess_lag``. So the
+    expression graph, and the time to build it, do not grow with N (the one SX graph of
+    :func:`_sx_problem` grows with N, and at N = 6000 took longer to build than to solve).
+    (nlp dict, extra nlpsol options)."""
+    rate, rate_grad, rate_hess = (f.map(N) for f in _slot_functions(ca))
+    x = ca.MX.sym("x", 3 * N)  # X, Y, S
+    p = ca.MX.sym("p", len(fields(NLPParams)))
+    X, Y, S = x[:N], x[N:2 * N], x[2 * N:]
+    Z = ca.horzcat(X, Y, S).T  # one column per slot
+    inv_step2 = p[[f.name for f in fields(NLPParams)].index("inv_step2")]
+    root = ca.sqrt(inv_step2)
+    dX, dY = X[1:] - X[:-1], Y[1:] - Y[:-1]
+    g = ca.vertcat(((dX**2 + dY**2) * inv_step2 - 1.0) / root, ca.sumsqr(S) / N)  # (1a), (3a)
+    m, n, k = N - 1, np.arange(N), np.arange(N - 1)
+    r, grad = rate_grad(Z, p)
+    grad_f = ca.Function("grad_f", [x, p], [-ca.sum2(r) / N, -ca.vec(grad.T) / N], ["x", "p"], ["f", "grad_f_x"])
+    jac = _sparse(ca, N, 3 * N, [k, k, k, k, np.full(N, m)], [k, k + 1, N + k, N + k + 1, 2 * N + n],
+                  ca.vertcat(-2.0 * root * dX, 2.0 * root * dX, -2.0 * root * dY, 2.0 * root * dY, 2.0 * S / N))
+    jac_g = ca.Function("jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
+    # Hessian of lam_f f + lam_g' g, upper triangle: each slot's 3 x 3 block of the rate,
+    # a move's 2 sqrt(inv_step2) lam on the diagonals of x and y of its two slots and
+    # minus that between them, (3a)'s 2 lam / N on the diagonal of s
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", N)
+    h = -lam_f / N * rate_hess(Z, p)
+    moves = 2.0 * root * (ca.vertcat(0.0, lam_g[:m]) + ca.vertcat(lam_g[:m], 0.0))  # both moves of a slot
+    between = -2.0 * root * lam_g[:m]
+    hess = _sparse(ca, 3 * N, 3 * N,
+                   [n, n, N + n, n, N + n, 2 * N + n, k, N + k],
+                   [n, N + n, N + n, 2 * N + n, 2 * N + n, 2 * N + n, k + 1, N + k + 1],
+                   ca.vertcat(h[0, :].T + moves, h[1, :].T, h[2, :].T + moves, h[3, :].T, h[4, :].T,
+                              h[5, :].T + 2.0 * lam_g[m] / N, between, between))
+    hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],
+                           ["triu_hess_gamma_x_x"])
+    nlp = {"x": x, "p": p, "f": -ca.sum2(rate(Z, p)) / N, "g": g}
+    return nlp, {"grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
+
+
+def _build_solver(N: int, settings: IpoptSettings, warm: bool | str = False):
+    """Problem (7) for N slots as a CasADi ``nlpsol`` (Ipopt, exact Hessian):
+    :func:`_sx_problem` up to ``_SX_UP_TO`` slots, :func:`_mapped_problem` above.
+
+    ``warm`` starts Ipopt's barrier at ``_WARM_MU_INIT`` instead of 0.1; ``warm="duals"``
+    also takes the initial multipliers (``lam_x0``, ``lam_g0``, :data:`_DUAL_WARM_OPTIONS`);
+    ``warm="lift"`` takes them with the barrier at ``_LIFT_MU_INIT``.
+    """
+    import casadi as ca
+
+    nlp, opts = (_sx_problem if N <= _SX_UP_TO else _mapped_problem)(ca, N)
+    opts.update({"print_time": False, "ipopt.print_level": 5 if settings.verbose else 0, "ipopt.sb": "yes"})
     opts.update({f"ipopt.{k}": v for k, v in settings.options})
     if warm:
-        opts["ipopt.mu_init"] = _WARM_MU_INIT
-    if warm == "duals":
+        opts["ipopt.mu_init"] = _LIFT_MU_INIT if warm == "lift" else _WARM_MU_INIT
+    if warm in ("duals", "lift"):
         opts.update({f"ipopt.{k}": v for k, v in _DUAL_WARM_OPTIONS.items()})
     return ca.nlpsol("p1", "ipopt", nlp, opts)
 
@@ -218,6 +354,23 @@ def _resample(a, n: int) -> np.ndarray:
     return a[i] * (1.0 - w) + a[i + 1] * w
 
 
+def _resampled_duals(lam, n_old: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The multipliers (lam_x, lam_g) of a solution on ``n_old`` slots, resampled onto
+    ``n`` slots: the initial multipliers of the next refinement level (:func:`_lift`).
+
+    The objective is a mean over the slots, so the multiplier of s[k]'s bound (which
+    balances the objective's slope in s[k]) scales as 1 / N: resampled, times n_old / n.
+    The multipliers of (1a) are a function of time of the same size at every N (each
+    balances the pull of the objective on the slots of its move, summed along the
+    path), and (3a) has one: both are taken as they are. x and y have no bounds but
+    the fixed ends, so their multipliers start at 0.
+    """
+    lam_x, lam_g = (np.asarray(v, dtype=float).ravel() for v in lam)
+    s = _resample(lam_x[2 * n_old:], n) * (n_old / n)
+    speed = _resample(lam_g[:n_old - 1], n - 1)
+    return np.concatenate([np.zeros(2 * n), s]), np.concatenate([speed, lam_g[n_old - 1:]])
+
+
 def _combined(first: StartResult, then: StartResult) -> StartResult:
     """``then`` with the iterations and times of ``first`` added (two levels of one start)."""
     return replace(then, iterations=then.iterations + first.iterations,
@@ -240,44 +393,82 @@ def _resampled_power(scenario: Scenario, P, n: int) -> np.ndarray:
     return P1 * min(1.0, scenario.p_avg / max(float(np.mean(P1)), 1e-300))
 
 
+def _coarse_scenario(scenario: Scenario, coarse: int, fixed: bool) -> Scenario | None:
+    """``scenario`` on ``coarse`` slots (dt = T / coarse) when the starts and the local
+    search run there: ``coarse`` > 0, N > 2 coarse and the trajectory free. None
+    otherwise, and when ``coarse`` moves cannot join q_start and q_end."""
+    if not coarse or fixed or scenario.N <= 2 * coarse:
+        return None
+    try:
+        return scenario.replace(dt=scenario.T / coarse)
+    except ValueError:  # too few coarse moves to join q_start and q_end
+        return None
+
+
+def _grid(r: StartResult, N: int) -> int:
+    """The slot count of the grid on which ``r``'s point was solved (``info["grid_N"]``,
+    set where that is not the scenario's N)."""
+    return int(r.info.get("grid_N", N))
+
+
+def _onto(scenario: Scenario, r: StartResult) -> StartResult:
+    """``r``, a point solved on fewer slots, resampled onto ``scenario``'s N slots and
+    valued there by the exact model (feasible by construction: :func:`_resample` keeps
+    (1a), :func:`_resampled_power` (3a)); ``info["grid_N"]`` and the message say on
+    how many slots it was solved (its status is that solve's)."""
+    n = r.trajectory.shape[0]
+    q = _resample(r.trajectory, scenario.N)
+    P = _resampled_power(scenario, r.power, scenario.N)
+    feasible = check_feasible(scenario, q, P).ok
+    return replace(r, trajectory=q, power=P, feasible=feasible, aesr=exact_aesr(scenario, q, P) if feasible else None,
+                   message=f"{r.message} on {n} slots (dt = {scenario.T / n:g} s), resampled onto {scenario.N}",
+                   info={**r.info, "grid_N": n})
+
+
 def _lift(scenario: Scenario, point: StartResult, settings: IpoptSettings, coarse: int) -> StartResult:
     """``point``, a solution on fewer slots, refined onto ``scenario.N`` through
-    :func:`_levels`: resampled onto each level and solved there with the warm barrier.
-    A failed intermediate level is skipped (the next starts from the last good point);
-    the result is that of the solve on N slots, iterations and times of all levels added.
+    :func:`_levels`: resampled onto each level and solved there.
+
+    The first level starts from ``point`` with the warm barrier (``mu_init`` =
+    :data:`_WARM_MU_INIT`, Ipopt's own initial multipliers): between the coarse grid and
+    ten times as many slots the solution still moves (where the power switches on and
+    off, how long the UAV hovers), and this start leaves Ipopt room to move it. Each
+    later level starts from the previous level's point and multipliers
+    (:func:`_resampled_duals`) with the barrier at :data:`_LIFT_MU_INIT`: that point
+    is within the discretisation error of the new optimum, and without its multipliers
+    Ipopt's first steps leave it (its default bound multipliers, 1, are far from the
+    objective's slopes, of order 1 / N), which costs about twice the iterations on the
+    finest, most expensive level. A level that fails from the multipliers is solved
+    again with the warm barrier; a failed intermediate level is skipped (the next
+    starts from the last good point). The result is that of the solve on N slots,
+    iterations and times of all levels added.
     """
-    done = None
+    done, duals, n_prev = None, None, point.trajectory.shape[0]
     for n in _levels(scenario.N, coarse):
         level = scenario if n == scenario.N else scenario.replace(dt=scenario.T / n)
-        r = _ipopt(level, _resample(point.trajectory, n), _resampled_power(scenario, point.power, n),
-                   settings, warm=True)
+        q0, P0 = _resample(point.trajectory, n), _resampled_power(scenario, point.power, n)
+        r = lam = None
+        if duals is not None:
+            r, lam = _ipopt_duals(level, q0, P0, settings, warm="lift", duals=_resampled_duals(duals, n_prev, n))
+        if r is None or not r.converged:
+            again, lam = _ipopt_duals(level, q0, P0, settings, warm=True)
+            r = again if r is None else _combined(r, again)
         done = r if done is None else _combined(done, r)
         if n < scenario.N and r.trajectory is not None and r.status in SOLUTION_PRESENT:
-            point = r
+            point, duals, n_prev = r, lam, n
     return done
 
 
-def _ipopt_coarse_to_fine(scenario: Scenario, q0, P0, settings: IpoptSettings, coarse: int) -> StartResult:
-    """Solve on ``coarse`` slots (dt = T / coarse) from (q0, P0) resampled, then refine the
-    solution onto N slots (:func:`_lift`: through 10 x coarse, 100 x coarse, ... slots
-    when N is that much larger, each level with a warm-started barrier).
-
-    For large N Ipopt needs fewer iterations this way (measured in bench_nlp.py: at
-    N = 6000, 75 iterations of the N-slot problem straight from 60 slots, 34 from 600,
-    and a higher AESR). Falls back to a cold solve from (q0, P0) when the coarse
-    scenario is infeasible or either solve fails; iterations and time count all levels.
-    """
-    try:
-        small = scenario.replace(dt=scenario.T / coarse)
-    except ValueError:  # too few coarse moves to join q_start and q_end
-        return _ipopt(scenario, q0, P0, settings)
-    c = _ipopt(small, _resample(q0, coarse), _resample(P0, coarse), settings)
-    if c.trajectory is None or c.status not in SOLUTION_PRESENT:
+def _coarse_start(scenario: Scenario, small: Scenario, q0, P0, settings: IpoptSettings) -> StartResult:
+    """One start solved on ``small``'s slots from (q0, P0) resampled there, its point
+    resampled onto N (:func:`_onto`): a start on N slots costs N-slot Ipopt iterations,
+    and only the best points are refined onto N (:func:`refine`). Falls back to a cold
+    solve on N slots from (q0, P0) when the coarse solve fails; iterations and time
+    count both."""
+    c = _ipopt(small, _resample(q0, small.N), _resample(P0, small.N), settings)
+    if not c.converged:
         return _combined(c, _ipopt(scenario, q0, P0, settings))
-    f = _lift(scenario, c, settings, coarse)
-    if f.aesr is None or f.status not in SOLUTION_PRESENT:
-        f = _combined(f, _ipopt(scenario, q0, P0, settings))
-    return _combined(c, f)
+    return _onto(scenario, c)
 
 
 def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_trajectory: bool = False,
@@ -293,11 +484,12 @@ def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_t
 
 
 def _ipopt_duals(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_trajectory: bool = False,
-                 warm: bool = False, duals=None) -> tuple[StartResult, tuple | None]:
+                 warm: bool | str = False, duals=None) -> tuple[StartResult, tuple | None]:
     """:func:`_ipopt`, and the multipliers (lam_x, lam_g) of the returned point (None
     when the solve raised). ``duals``: initial multipliers, e.g. those of the converged
     point (q0, P0) came from; Ipopt then starts from them with the warm barrier
-    (:data:`_DUAL_WARM_OPTIONS`).
+    (:data:`_DUAL_WARM_OPTIONS`), or with ``warm="lift"`` from the smaller barrier of
+    :func:`_lift`'s later levels.
     """
     sc = ScaledScenario(scenario)
     N = scenario.N
@@ -312,8 +504,9 @@ def _ipopt_duals(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None,
     args = dict(x0=x0, p=NLPParams.of(sc).vector(), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     if duals is not None:
         args.update(lam_x0=duals[0], lam_g0=duals[1])
+    mode = warm if warm == "lift" else ("duals" if duals is not None else warm)
     try:
-        solver, setup = _solver(N, settings, "duals" if duals is not None else warm)
+        solver, setup = _solver(N, settings, mode)
         out = solver(**args)
         stats = solver.stats()
         text = str(stats.get("return_status", "unknown"))
@@ -336,20 +529,26 @@ def _ipopt_duals(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None,
 # one start, and the local search that refines the best ones
 # ----------------------------------------------------------------------------------
 def run_start(scenario: Scenario, task, fixed: bool, options: dict) -> StartResult:
-    """Ipopt from one :class:`nlpsec.multistart.StartTask` (coarse-to-fine for large N).
+    """Ipopt from one :class:`nlpsec.multistart.StartTask`.
+
+    With N > 2 ``coarse`` and the trajectory free, the start is solved on ``coarse``
+    slots only and its point resampled onto N (:func:`_coarse_start`; ``info["grid_N"]``
+    and the message say so): :func:`refine` chooses which points are refined onto N,
+    after the local search on the coarse grid.
 
     A task ``near_solution`` (the user's init) is solved on N slots with the warm barrier
     (``mu_init`` = 1e-5): from the default 0.1, Ipopt first pushes every s = 0 slot into
     the interior and then, maximising the bracket of (4) without [.]^+, can switch every
-    slot off (issue 10: a single-slot design worth AESR 0.000715 went to 0; warm, it
-    rises to 0.00101).
+    slot off, so that a design with one transmitting slot comes back as 0; warm, it
+    keeps its slot and rises.
+
     """
     settings = IpoptSettings.of(options["ipopt"], options["verbose"])
-    coarse = options["coarse"]
+    small = _coarse_scenario(scenario, options["coarse"], fixed)
     if task.near_solution:
         res = _ipopt(scenario, task.trajectory, task.power, settings, fix_trajectory=fixed, warm=True)
-    elif coarse and not fixed and scenario.N > 2 * coarse:
-        res = _ipopt_coarse_to_fine(scenario, task.trajectory, task.power, settings, coarse)
+    elif small is not None:
+        res = _coarse_start(scenario, small, task.trajectory, task.power, settings)
     else:
         res = _ipopt(scenario, task.trajectory, task.power, settings, fix_trajectory=fixed)
     return replace(res, index=task.index, seed=task.seed, kind=task.kind)
@@ -362,11 +561,33 @@ class _PolishTask:
     fixed: bool
     settings: IpoptSettings
     coarse: int = 0
+    moves: bool = True
 
 
 def _polish_task(task: _PolishTask) -> StartResult:
     """Local search over the set of transmitting slots (:func:`_polish`)."""
-    return _polish(task.scenario, task.start, task.fixed, task.settings, task.coarse)
+    return _polish(task.scenario, task.start, task.fixed, task.settings, task.coarse, task.moves)
+
+
+@dataclass(frozen=True)
+class _LiftTask:
+    scenario: Scenario
+    point: StartResult
+    start: StartResult
+    settings: IpoptSettings
+    coarse: int
+
+
+def _lift_task(task: _LiftTask) -> StartResult:
+    """A local search's coarse point refined onto N (:func:`_lift`): the better of the
+    refined point and the start the search began from, with the search's kind and counts."""
+    t0 = time.perf_counter()
+    f = _lift(task.scenario, task.point, task.settings, task.coarse)
+    best = f if f.converged and (task.start.aesr is None or f.aesr > task.start.aesr) else task.start
+    info = {k: task.point.info[k] for k in ("polish_moves", "polish_solves")}
+    info["polish_solves"] += len(_levels(task.scenario.N, task.coarse))
+    return replace(best, index=task.start.index, seed=task.start.seed, kind=task.point.kind,
+                   wall_time=task.point.wall_time + time.perf_counter() - t0, setup_time=f.setup_time, info=info)
 
 
 def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
@@ -376,8 +597,8 @@ def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
 
     Every re-solve is warm: the first from ``best`` with the warm barrier, the later ones
     from the point and multipliers of the last accepted move (:data:`_DUAL_WARM_OPTIONS`).
-    Cold, Ipopt's barrier first pushes the point far from the converged one (at N = 600
-    a move cost 75 iterations cold, 31 warm, and the cold solve landed lower).
+    Cold, Ipopt's barrier first pushes the point far from the converged one: a move
+    then costs more than twice the iterations, and lands lower more often.
 
     A move has two solves: with P = 0 forced on the chosen ends, then with the bound
     lifted. The second is skipped when it cannot change the point: the bound
@@ -431,71 +652,86 @@ def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
 
 
 def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptSettings,
-            coarse: int = 0) -> StartResult:
+            coarse: int = 0, moves_on: bool = True) -> StartResult:
     """Escape a local optimum by switching off the first and/or last transmitting slot.
 
     Ipopt keeps the active set it converged to (P = 0 is a KKT point because of the
     dispersion slope). Move: bound P = 0 on the first and last active slot, re-solve,
     lift the bound and re-solve from there; keep the result if it is feasible and
     better; try both ends together, then each end alone; repeat while it improves
-    (:func:`_active_set_moves`, every re-solve warm-started).
+    (:func:`_active_set_moves`, every re-solve warm-started). ``moves_on=False`` makes
+    no move (what is left is the coarse re-solve below: the refinement of a start
+    solved on the coarse grid).
 
-    With ``coarse`` and N > 2 coarse (the grids on which :func:`run_start` solves coarse
-    to fine, trajectory free), the moves are made on ``coarse`` slots: ``best``
-    resampled there and solved warm, the moves, then one refinement onto N
-    (:func:`_lift`), only if a move was kept (else the active set, which is all a move
-    changes, is the coarse image of ``best``'s and the refinement would return to it).
-    A move on the coarse grid switches off T / coarse s of flight, which is what
-    changes the value: measured at N = 600, the six cold full-N re-solves took 1.3 s
-    and kept no move. The result is the better of ``best`` and the refined point.
+    With ``coarse`` and N > 2 coarse (where :func:`run_start` solves on ``coarse``
+    slots), the moves are made on ``coarse`` slots: ``best`` resampled there and solved
+    warm, then the moves. A move on the coarse grid switches off T / coarse s of flight,
+    which is what changes the value; the same move on N slots switches off a sliver
+    and re-solves the whole N-slot problem. The result is then the coarse point, with
+    ``info["grid_N"]`` = coarse, which :func:`refine` refines onto N (:func:`_lift`);
+    or ``best`` itself when it was solved on N and no move was kept (its active set is
+    the coarse image of ``best``'s, and the refinement would return to it).
 
     The result keeps the start's index, with kind ``"polish:<kind>"`` and the counts in
     ``info``.
     """
     start, t0 = best, time.perf_counter()
-    if coarse and not fixed and scenario.N > 2 * coarse:
-        try:
-            small = scenario.replace(dt=scenario.T / coarse)
-        except ValueError:  # too few coarse moves to join q_start and q_end
-            small = None
-    else:
-        small = None
+    small = _coarse_scenario(scenario, coarse, fixed)
+    done = dict(index=start.index, seed=start.seed, kind=f"polish:{start.kind}")
     if small is None:
-        best, moves, solves = _active_set_moves(scenario, best, fixed, settings)
-    else:
-        c = _ipopt(small, _resample(best.trajectory, coarse), _resampled_power(scenario, best.power, coarse),
-                   settings, warm=True)
-        moves, solves = 0, 1
-        if c.converged:
-            c, moves, more = _active_set_moves(small, c, fixed, settings)
-            solves += more
-        if moves:
-            f = _lift(scenario, c, settings, coarse)
-            solves += len(_levels(scenario.N, coarse))
-            if f.converged and f.aesr > best.aesr:
-                best = f
-    return replace(best, index=start.index, seed=start.seed, kind=f"polish:{start.kind}",
-                   wall_time=time.perf_counter() - t0, setup_time=0.0,
-                   info={"polish_moves": moves, "polish_solves": solves})
+        best, moves, solves = best, 0, 0
+        if moves_on:
+            best, moves, solves = _active_set_moves(scenario, best, fixed, settings)
+        return replace(best, **done, wall_time=time.perf_counter() - t0, setup_time=0.0,
+                       info={"polish_moves": moves, "polish_solves": solves})
+    n = small.N
+    c = _ipopt(small, _resample(best.trajectory, n), _resampled_power(scenario, best.power, n), settings, warm=True)
+    moves, solves = 0, 1
+    if c.converged and moves_on:
+        c, moves, more = _active_set_moves(small, c, fixed, settings)
+        solves += more
+    counts = {"polish_moves": moves, "polish_solves": solves}
+    wall = time.perf_counter() - t0
+    if c.converged and (moves or _grid(start, scenario.N) < scenario.N):
+        return replace(c, **done, wall_time=wall, setup_time=0.0, info={**counts, "grid_N": n})
+    # no move kept on a start solved on N, or the coarse re-solve failed: the start's own
+    # point (refined onto N by refine() if it was solved on the coarse grid)
+    grid = {"grid_N": start.info["grid_N"]} if "grid_N" in start.info else {}
+    return replace(start, **done, wall_time=wall, setup_time=0.0, info={**counts, **grid})
 
 
 def refine(scenario: Scenario, results, fixed: bool, options: dict, workers) -> tuple[list, dict]:
     """The local search of :func:`_polish` from the best ``options["polish"]`` distinct
-    local optima among the converged starts (on the pool); (refined results, counts)."""
+    local optima among the converged starts (on the pool), then, where the starts and
+    the search ran on the coarse grid, each distinct resulting point refined onto N
+    (:func:`_lift`, on the pool): the only N-slot solves of the run. With ``polish=0``
+    the best start alone is refined onto N. Returns (refined results, counts)."""
     converged = sorted((r for r in results if r.converged), key=lambda r: -r.aesr)
     reps: list[StartResult] = []
     for r in converged:
         if all(abs(r.aesr - x.aesr) > 1e-6 * x.aesr for x in reps):
             reps.append(r)
-    reps = reps[: options["polish"]]
+    N, coarse = scenario.N, options["coarse"]
+    on_coarse = _coarse_scenario(scenario, coarse, fixed) is not None
+    reps = reps[: max(options["polish"], 1) if on_coarse else options["polish"]]
     if not reps:
         return [], {}
     settings = IpoptSettings.of(options["ipopt"], options["verbose"])
-    tasks = [_PolishTask(scenario, r, fixed, settings, options["coarse"]) for r in reps]
+    tasks = [_PolishTask(scenario, r, fixed, settings, coarse, options["polish"] > 0) for r in reps]
     polished = multistart.run_all(_polish_task, tasks, workers)
     info = {"polish_moves": sum(r.info["polish_moves"] for r in polished),
             "polish_solves": sum(r.info["polish_solves"] for r in polished)}
-    return polished, info
+    done, lifts = [], []
+    for r, start in zip(polished, reps):
+        if _grid(r, N) == N:
+            done.append(r)
+        elif r.aesr is not None and all(abs(r.aesr - x.point.aesr) > 1e-6 * x.point.aesr for x in lifts):
+            lifts.append(_LiftTask(scenario, r, start, settings, coarse))
+    if lifts:
+        done += multistart.run_all(_lift_task, lifts, workers)
+        info["polish_solves"] += len(lifts) * len(_levels(N, coarse))
+        info["lifted"] = len(lifts)
+    return done, info
 
 
 def solve(

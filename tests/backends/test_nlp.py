@@ -142,22 +142,28 @@ def test_large_n_goes_coarse_to_fine(paper60):
     cold = solve(fine, starts=1, workers=1, polish=0, coarse=0)    # one solve at 240
     assert_valid_solution(two)
     assert_valid_solution(cold)
-    # measured (bench_nlp.py): the warm barrier keeps the coarse solution's transmitting
-    # slots, a better local optimum than the cold solve's; tolerance as REF_ATOL
+    # the warm barrier keeps the coarse solution's transmitting slots, a better local
+    # optimum than the cold solve's; tolerance as REF_ATOL
+
     assert two.aesr == pytest.approx(1.181173, abs=2e-6)
     assert cold.aesr == pytest.approx(1.180046, abs=2e-6)
+    # the start is solved on 60 slots and reported on N, saying so; one point is lifted
+    start = two.starts[0]
+    assert start.info["grid_N"] == 60 and "on 60 slots" in start.message
+    assert start.trajectory.shape == (240, 2) and start.aesr < two.aesr
+    assert two.info["lifted"] == 1 and "grid_N" not in two.info
+    assert "grid_N" not in cold.starts[0].info and "lifted" not in cold.info
 
 
 def test_coarse_to_fine_falls_back_when_the_coarse_problem_is_infeasible():
     # q_start and q_end 590 m apart: 239 moves of 2.5 m reach 597.5 m, but 4 coarse
-    # slots (3 moves of 150 m) reach only 450 m, so the coarse scenario is invalid
+    # slots (3 moves of 150 m) reach only 450 m, so the coarse scenario is invalid and
+    # the start is solved on N slots
     s = Scenario.paper(T=60.0, dt=0.25, q_start=(300.0, 0.0), q_end=(-290.0, 0.0))
-    from nlpsec.backends import nlp
-    from nlpsec.starts import initial_guess
-
-    _, q, P = initial_guess(s, 0, 0)
-    res = nlp._ipopt_coarse_to_fine(s, q, P, nlp.IpoptSettings.of(), 4)
-    assert res.aesr is not None
+    sol = solve(s, starts=1, workers=1, coarse=4, polish=0)
+    assert_valid_solution(sol)
+    assert "grid_N" not in sol.starts[0].info
+    assert "lifted" not in sol.info
 
 
 @pytest.mark.parametrize("value", [-1, 1, 2.5, True])

@@ -44,7 +44,8 @@ def test_skipped_resolve_is_a_kkt_point_without_the_bound(paper42):
 
 def test_large_n_moves_on_the_coarse_grid_and_refine_once():
     """N = 84 > 2 x coarse (20): the moves run on 20 slots, one refinement onto N, and
-    the result beats the start (0.835556 -> 0.838918 measured)."""
+    the result beats the start by more than 1e-3 (a kept move switches off a whole
+    coarse slot)."""
     s = Scenario.paper(T=42.0, dt=0.5)
     sol = solve(s, starts=1, workers=1, coarse=20)
     assert_valid_solution(sol)
@@ -61,19 +62,85 @@ def test_refinement_levels():
     assert nlp._levels(6000, 20) == [200, 2000, 6000]
 
 
+def test_mapped_problem_is_the_sx_problem():
+    """The two CasADi forms of (7) (one SX graph; one slot mapped over N with hand-written
+    derivatives of (1a) and (3a)) give the same f, g, gradient, Jacobian and Hessian of
+    the Lagrangian, to rounding, at a random point, multipliers and parameters."""
+    import casadi as ca
+
+    N = 7
+    rng = np.random.default_rng(0)
+    sx, _ = nlp._sx_problem(ca, N)
+    mapped, derivs = nlp._mapped_problem(ca, N)
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", N)
+    lag = lam_f * sx["f"] + ca.dot(lam_g, sx["g"])
+    ref = ca.Function("ref", [sx["x"], sx["p"], lam_f, lam_g],
+                      [sx["f"], sx["g"], ca.gradient(sx["f"], sx["x"]), ca.jacobian(sx["g"], sx["x"]),
+                       ca.triu(ca.hessian(lag, sx["x"])[0])])
+    s = Scenario.paper(T=42.0, L=100.0)
+    x = np.concatenate([rng.normal(size=2 * N), rng.uniform(0.0, 1.0, N)])
+    p = nlp.NLPParams.of(nlp.ScaledScenario(s)).vector()
+    lf, lg = rng.uniform(0.5, 2.0), rng.normal(size=N)
+    f, g, grad, jac, hess = (np.asarray(ca.DM(v).full()) for v in ref(x, p, lf, lg))
+    close = lambda a, b: np.testing.assert_allclose(np.asarray(ca.DM(a).full()), b, rtol=1e-12, atol=1e-14)  # noqa: E731
+    objective = ca.Function("f", [mapped["x"], mapped["p"]], [mapped["f"], mapped["g"]])
+    close(objective(x, p)[0], f)
+    close(objective(x, p)[1], g)
+    close(derivs["grad_f"](x, p)[1], grad)
+    close(derivs["jac_g"](x, p)[1], jac)
+    close(derivs["hess_lag"](x, p, lf, lg), hess)
+
+
+def test_resampled_duals_scale_as_the_objective():
+    """s's bound multipliers scale as 1 / N (the objective is a mean), those of (1a) and
+    (3a) do not; x and y start at 0."""
+    n_old, n = 10, 40
+    lam_x = np.concatenate([np.full(2 * n_old, 5.0), np.full(n_old, -0.3)])
+    lam_g = np.concatenate([np.full(n_old - 1, 0.2), [0.9]])
+    lx, lg = nlp._resampled_duals((lam_x, lam_g), n_old, n)
+    assert lx.shape == (3 * n,) and lg.shape == (n,)
+    np.testing.assert_array_equal(lx[:2 * n], 0.0)
+    np.testing.assert_allclose(lx[2 * n:], -0.3 * n_old / n)
+    np.testing.assert_allclose(lg[:-1], 0.2)
+    assert lg[-1] == 0.9
+
+
+def test_lift_falls_back_when_the_multipliers_fail(monkeypatch):
+    """A level that fails from the previous level's multipliers is solved again with the
+    warm barrier: N = 250 from 10 slots through 100."""
+    s = Scenario.paper(T=50.0, dt=0.2)
+    assert nlp._levels(s.N, 10) == [100, 250]
+    real, modes = nlp._ipopt_duals, []
+
+    def failing(*args, **kwargs):
+        modes.append(kwargs.get("warm"))
+        if kwargs.get("warm") == "lift":
+            return nlp.StartResult(index=-1, seed=0, kind="", status="solver_error", message="injected",
+                                   aesr=None, wall_time=0.0), None
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(nlp, "_ipopt_duals", failing)
+    sol = solve(s, starts=1, workers=1, coarse=10, polish=0)
+    assert_valid_solution(sol)
+    assert sol.success and sol.info["lifted"] == 1
+    assert modes.count("lift") == 1  # the level on N slots, from the multipliers on 100
+    assert sol.aesr > sol.info["best_before_refine"]
+
+
 def test_coarse_to_fine_through_levels_is_feasible():
     """N = 420 from 20 slots through 200: a feasible, converged start on N slots."""
     s = Scenario.paper(T=42.0, dt=0.1)
     sol = solve(s, starts=1, workers=1, coarse=20, polish=0)
     assert_valid_solution(sol)
     assert sol.success, sol.message
-    assert sol.aesr > 0.85  # 0.853... measured; the 42-slot optimum is 0.822
+    assert sol.aesr > 0.85  # finer than the 42-slot optimum, 0.822
 
 
 def test_auto_workers_in_process_below_the_measured_thresholds(monkeypatch):
     n = parallel.IN_PROCESS_BELOW // 60  # the most starts at N = 60 that run here
     monkeypatch.setattr(parallel, "pool_running", lambda: False)
-    assert parallel.auto_workers(64, 60) == 1  # the fresh-process case of issue 13
+    assert parallel.auto_workers(64, 60) == 1  # 64 starts at the default N: this process
+
     assert parallel.auto_workers(n, 60) == 1
     assert parallel.auto_workers(n + 1, 60) == parallel.default_workers()
     assert parallel.auto_workers(32, 600) == parallel.default_workers()
