@@ -21,10 +21,12 @@ iteration computes the parameter values in numpy and solves. By default
 (``formulation="clarabel"``) the same two problems are assembled once directly in
 Clarabel's form with a fixed sparsity pattern, and each iteration writes the values
 into it and updates the Clarabel solver: CVXPY's one DPP compilation costs time and
-memory ~ N^2 (about 9 s and 1.9 GB at N = 600), more than all of Algorithm 1's solves.
+memory ~ N^2, more than all of Algorithm 1's solves from N of a few hundred on.
 ``formulation="cvxpy"`` solves through CVXPY; ``tests/test_sca_fast.py`` checks that
 both give the same solutions. Clarabel has no warm start: every subproblem is solved
-from Clarabel's own initial point.
+from Clarabel's own initial point. Where the time goes (Clarabel, CVXPY, this module's
+numpy) is what ``benchmarks/bench_sca.py`` measures: at fine time steps it is
+Clarabel's interior-point iterations, so the forms below are chosen for few of them.
 
 Linearisation points: the paper passes the slack values (U, Z) of one subproblem to
 the next (Algorithm 1, steps 4 and 5). We do the same, and then raise them, where a
@@ -36,7 +38,14 @@ A slot with zero power stays off: at û = ẑ = 0, (13) reads 0 >= 2 (u - 0), i.
 u <= 0, so u = 0 and then (8c) forces p = 0 (in (18)) for the rest of Algorithm 1. The
 default initial power is therefore P_bar in every slot (strictly positive); an all-zero
 initial power is accepted: that start returns the zero design (an init is a start of its
-own, :mod:`nlpsec.multistart`, so the paper's start 0 still runs).
+own, :mod:`nlpsec.multistart`, so the paper's start 0 still runs). For L < inf the
+subproblems treat such a slot exactly so, in a form with an interior: a power step's
+P below :attr:`SCAProblems.OFF` (an interior-point solution's image of 0) is 0, the
+slot's slacks are 0, and (13) is given a z coefficient there that leaves the
+subproblems' solutions unchanged (:meth:`SCAProblems._dispersion_values`). Written as
+the paper writes it, (13) at û = ẑ = 0 is an equality in disguise; with many slots off,
+as at fine time steps, Clarabel then needed two to three times the iterations and
+often stopped at its reduced accuracy.
 """
 
 from __future__ import annotations
@@ -89,12 +98,19 @@ class SCAProblems:
       Clarabel's form (:class:`_TrajectoryCone`, :class:`_PowerCone`), assembled once
       with a fixed sparsity pattern; each step writes the new values into that pattern
       and updates the Clarabel solver. CVXPY's DPP compilation costs time and memory
-      proportional to (number of variables) x (number of parameters), i.e. N^2 (8 s
-      and ~1 GB at N = 600; out of memory at N = 6000), while this assembly is O(N).
+      proportional to (number of variables) x (number of parameters), i.e. N^2 (about
+      a gigabyte at N = 600, more than the machine has at N = 6000), while this
+      assembly is O(N).
       ``tests/test_sca_fast.py`` checks that both give the same solutions.
     """
 
     FORMULATIONS = ("clarabel", "cvxpy")
+    #: For L < inf, a power below this [P_max] after a power step (18) is 0. An
+    #: interior-point solver leaves a slot that (18) switches off at P of the order of
+    #: its tolerance (1e-8) rather than 0; in exact arithmetic Algorithm 1 keeps such a
+    #: slot off (the module docstring), and its bracket of (4) at that P is negative.
+    OFF = 1e-7
+
 
     def __init__(self, scenario: Scenario, clarabel: dict | None = None, verbose: bool = False,
                  formulation: str = "clarabel"):
@@ -194,11 +210,28 @@ class SCAProblems:
             par[f"r_{i}"] = cp.Parameter(N, name=f"r_{i}")
             cons.append(cp.multiply(par[f"zh_{i}"], z[i]) - cp.multiply(par[f"bu_{i}"], u[i]) >= par[f"r_{i}"])
 
+    @staticmethod
+    def _off(u_hat: dict) -> np.ndarray:
+        """The slots that (13) holds off: linearisation point û_b = û_e = 0 (p = 0; see
+        :meth:`tight_slacks`)."""
+        return (u_hat["b"] == 0.0) & (u_hat["e"] == 0.0)
+
     def _dispersion_values(self, u_hat: dict, z_hat: dict) -> dict:
+        """The parameters of (13), 2 ẑ z - b u >= r, at (û, ẑ).
+
+        At û = ẑ = 0 (a slot that is off) (13) reads 0 z - 2 u >= 0: with u >= 0 an
+        equality in disguise, u = 0, which leaves the interior-point solver no interior
+        (it took two to three times the iterations with many slots off). There the z
+        coefficient is 1 instead, z - 2 u >= 0: with z's cost c_i > 0 in (14) and (17)
+        the optimum is still u = z = 0, so the subproblem's solution and value are the
+        same. In (18) (13) is what holds such a slot's power at 0, so :meth:`_power_values`
+        also takes the slot's rate away; see there.
+        """
         out = {}
+        off = self._off(u_hat)
         for i in "be":
             b = 2.0 / (1.0 + u_hat[i]) ** 3
-            out[f"zh_{i}"] = 2.0 * z_hat[i]
+            out[f"zh_{i}"] = np.where(off, 1.0, 2.0 * z_hat[i])
             out[f"bu_{i}"] = b
             out[f"r_{i}"] = dispersion(u_hat[i]) - b * u_hat[i] + z_hat[i] ** 2
         return out
@@ -265,6 +298,10 @@ class SCAProblems:
              "const": np.asarray(-(np.log1p(u_hat["e"]) / LN2 - a_e * u_hat["e"]).sum())}
         if self.finite:
             v.update(self._dispersion_values(u_hat, z_hat))
+            # a slot that (13) holds off (û = ẑ = 0: u <= 0, so p = 0 by (8c)): without
+            # Bob's rate (g / D_b = 0) its power only costs (Eve's term of (17) and z >=
+            # 2 (g / D) p), so p = 0 is still the optimum, now with an interior
+            v["gd_b"] = np.where(self._off(u_hat), 0.0, v["gd_b"])
         return v
 
     # ---- solving -------------------------------------------------------------------
@@ -322,16 +359,25 @@ class SCAProblems:
         out = {k: res[k] for k in ("status", "message", "objective")}
         if res.get("p") is not None:
             out["p"] = np.clip(res["p"], 0.0, 1.0)
+            if self.finite:
+                # a slot on its way off ends at P ~ Clarabel's tolerance, not 0: off
+                # (Algorithm 1 then keeps it off, see the module docstring)
+                out["p"][out["p"] < self.OFF] = 0.0
             self._slacks(res, out)
         return out
 
     def tight_slacks(self, q, p, u=None, z=None) -> tuple[dict, dict]:
-        """Slacks raised to feasibility of (8c), (8d) at design (q [m], p / P_max)."""
+        """Slacks raised to feasibility of (8c), (8d) at design (q [m], p / P_max); for
+        L < inf exactly 0 where p = 0 (the off slots of :meth:`_dispersion_values`)."""
         D = self._dist2(self.sc.to_solver(q))
         gam = {i: self.g * np.asarray(p) / D[i] for i in "be"}
         u = {i: gam[i] if u is None else np.maximum(u[i], gam[i]) for i in "be"}
         root = {i: sqrt_dispersion(u[i]) for i in "be"}
         z = {i: root[i] if z is None else np.maximum(z[i], root[i]) for i in "be"}
+        if self.finite:
+            off = np.asarray(p) == 0.0
+            u = {i: np.where(off, 0.0, u[i]) for i in "be"}
+            z = {i: np.where(off, 0.0, z[i]) for i in "be"}
         return u, z
 
     def is_dpp(self) -> bool:
@@ -392,14 +438,33 @@ class _Cone:
         return st
 
     def _clarabel_solve(self, A_vals, b, c, P_vals, offset: float) -> tuple[str, str, float | None, np.ndarray | None]:
-        """(CVXPY-style status, Clarabel's status text, the maximised objective, x)."""
-        import clarabel
+        """(CVXPY-style status, Clarabel's status text, the maximised objective, x).
 
+        An updated solver scales the new data with the equilibration it computed for the
+        data it was built with (Clarabel's ``update``); a subproblem far from that data
+        can then fail numerically where a solver built for it does not. So a failure of
+        an updated solver is solved again by a new one, which later subproblems update.
+        """
         self.A.data[:] = A_vals[self._order]
         self.P.data[:] = P_vals[self._p_order]
         if not (np.all(np.isfinite(self.A.data)) and np.all(np.isfinite(b)) and np.all(np.isfinite(c))
                 and np.all(np.isfinite(self.P.data))):
             return "solver_error", "non-finite subproblem data", None, None
+        updated = self._solver is not None
+        status, text, sol = self._attempt(b, c)
+        if status not in _SOLUTION_PRESENT and updated:
+            log.debug("Clarabel: %s after an update; solving again with a new solver", text)
+            self._solver = None
+            status, text, sol = self._attempt(b, c)
+        if status not in _SOLUTION_PRESENT:
+            return status, text, None, None
+        return status, text, -(sol.obj_val + offset), np.asarray(sol.x)
+
+    def _attempt(self, b, c) -> tuple[str, str, object]:
+        """One Clarabel solve of the current data: (CVXPY-style status, Clarabel's text,
+        Clarabel's solution or None); builds the solver if there is none, else updates it."""
+        import clarabel
+
         try:
             if self._solver is None:
                 self._solver = clarabel.DefaultSolver(self.P, c, self.A, b, self.cones(), self._settings())
@@ -408,12 +473,10 @@ class _Cone:
             sol = self._solver.solve()
         except Exception as exc:  # noqa: BLE001  (a data error inside Clarabel: a status, as CVXPY does)
             self._solver = None
-            return "solver_error", f"{type(exc).__name__}: {exc}", None, None
+            return "solver_error", f"{type(exc).__name__}: {exc}", None
         text = str(sol.status)
-        status = _CLARABEL_STATUS.get(text, "solver_error")
-        if status not in _SOLUTION_PRESENT:
-            return status, text, None, None
-        return status, text, -(sol.obj_val + offset), np.asarray(sol.x)
+        return _CLARABEL_STATUS.get(text, "solver_error"), text, sol
+
 
 
 def _dispersion_rows(R: list, C: list, row: int, ix: dict, lhs) -> int:
@@ -440,13 +503,19 @@ class _TrajectoryCone(_Cone):
     (u_i + h_i + G_i.q, 2 sqrt(g p), u_i - h_i - G_i.q) in SOC, which implies
     h_i + G_i.q >= 0 as (11a) implied l_i >= 0. The same feasible set of (q, u, z) and the
     same objective, with 2N variables and 2N rows fewer. u >= 0 (8e), also implied by the
-    cone, stays as explicit rows: without them Clarabel stalled (InsufficientProgress) on
-    one of the regression cases (T = 42 s, L = 100).
+    cone, stays as explicit rows: without them Clarabel can stall (InsufficientProgress;
+    it did on the paper's T = 42 s, L = 100).
+
 
     Variables (solver units): x = [q (row-major, 2N), u_b, u_e, z_b, z_e] (z only for
     L < inf). Rows: Zero: q[0], q[N-1] (1b); Nonneg: u >= 0, z >= 0 (8e), (13)
-    b_i u_i - zh_i z_i <= -r_i; SOC(3): (1a) (step, q[n+1] - q[n]) for n < N - 1, then
-    (11a) for i = b, e. Objective: minimise -scale (14), i.e. scale (k_b |q|^2 -
+    b_i u_i - zh_i z_i <= -r_i; SOC(3): (1a) (1, (q[n+1] - q[n]) / step) for n < N - 1,
+    then (11a) for i = b, e. Each move's cone is written in units of the longest move
+    (step = v_max dt / H): the same cone as (step, q[n+1] - q[n]), with entries of order
+    one for every dt. Unscaled, its head shrinks with dt while the other cones' entries
+    do not, and Clarabel (whose equilibration scales a cone as a whole) then needs two
+    to three times the interior-point iterations at dt = 0.01 s (benchmarks/bench_sca.py).
+    Objective: minimise -scale (14), i.e. scale (k_b |q|^2 -
     2 k_b w_b.q + a_e u_e + c_b z_b + c_e z_e) - scale const (``const`` of
     :meth:`SCAProblems._trajectory_values` carries -k_b |w_b|^2).
     """
@@ -471,7 +540,7 @@ class _TrajectoryCone(_Cone):
         if fin:
             row = _dispersion_rows(R, C, row, ix, lambda i: ix[f"u_{i}"])
         self.n_nonneg = row - 4
-        # SOC (1a), cone k on rows 3k..3k+2: (step | qx[k+1] - qx[k] | qy[k+1] - qy[k])
+        # SOC (1a), cone k on rows 3k..3k+2: (1 | (qx[k+1] - qx[k]) / step | (qy[k+1] - qy[k]) / step)
         k = np.arange(N - 1)
         for a, off in (("qx", 1), ("qy", 2)):
             R += [row + 3 * k + off] * 2
@@ -489,9 +558,10 @@ class _TrajectoryCone(_Cone):
         # the constant parts of A's values and b
         ones, one = np.ones(N - 1), np.ones(N)
         self._b_fixed = np.concatenate([probs.sc.to_solver(s.q_start), probs.sc.to_solver(s.q_end)])
-        self._speed_vals = np.concatenate([-ones, ones, -ones, ones])
+        self._speed_vals = np.concatenate([-ones, ones, -ones, ones]) / probs.sc.step
         b_speed = np.zeros(3 * (N - 1))
-        b_speed[0::3] = probs.sc.step
+        b_speed[0::3] = 1.0
+
         self._b_speed = b_speed
         self._minus_one = -one
 

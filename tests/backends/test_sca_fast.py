@@ -4,10 +4,11 @@ same problems assembled directly for Clarabel (the default, ``formulation="clara
 Both solve each subproblem to Clarabel's 1e-8 (gap and feasibility), from different but
 equivalent data (the direct form eliminates the slacks l of (12) in (15) and u of (8c)
 in (18), see ``nlpsec.backends.sca``). So the subproblem values agree to a few 1e-8
-(measured <= 5e-8 here); the designs only to about the square root of the gap where the
-subproblem is flat (measured: q <= 2.2e-5 H, p <= 1.1e-4 P_max), which is still far
+(<= 5e-8 on these cases); the designs only to about the square root of the gap where
+the subproblem is flat (q <= 2.2e-5 H, p <= 1.1e-4 P_max here), which is still far
 below what one iteration moves them (>= 2.6e-3 H for q and 4.8e-2 P_max for p in the
 first three iterations of these cases).
+
 """
 
 import math
@@ -123,3 +124,75 @@ def test_default_is_the_direct_form(paper42):
     sol = solve(paper42, backend="sca")
     assert sol.success and sol.starts[0].info["is_dpp"] is None
     assert nlpsec.check_feasible(paper42, sol.trajectory, sol.power).ok
+
+
+def _with_slots_off(scenario, off):
+    """The paper's start 0 with the slots ``off`` at zero power, and its slacks."""
+    probs = SCAProblems(scenario)
+    _, q, P = initial_guess(scenario, 0, 0)
+    p = P / scenario.p_max
+    p[off] = 0.0
+    u, z = probs.tight_slacks(q, p)
+    return probs, q, p, u, z
+
+
+@pytest.mark.parametrize("formulation", SCAProblems.FORMULATIONS)
+def test_off_slots_have_the_paper_forms_solution(paper42, formulation):
+    """Where p = 0 (û = ẑ = 0), (13) as the paper writes it (z coefficient 2 ẑ = 0, Bob's
+    rate in (18)) and the form with an interior give the same subproblem solutions."""
+    off = np.r_[0:6, 36:42]
+    probs, q, p, u, z = _with_slots_off(paper42, off)
+    assert all(np.all(u[i][off] == 0.0) and np.all(z[i][off] == 0.0) for i in "be")
+    paper = SCAProblems(paper42, formulation=formulation)
+    for key, values, design in (("traj", probs._trajectory_values(q, p, u, z), "Q"),
+                                ("powr", probs._power_values(q, u, z), "p")):
+        assert np.all(values["zh_b"][off] == 1.0)
+        as_written = dict(values, zh_b=2.0 * z["b"], zh_e=2.0 * z["e"])
+        if key == "powr":
+            assert np.all(values["gd_b"][off] == 0.0)
+            as_written["gd_b"] = paper.g / paper._dist2(paper.sc.to_solver(q))["b"]
+        ours = (probs if formulation == "clarabel" else paper)._solve(key, values, design)
+        theirs = paper._solve(key, as_written, design)
+        assert ours["status"] == "optimal" and theirs["status"] in ("optimal", "optimal_inaccurate")
+        assert ours["objective"] == pytest.approx(theirs["objective"], abs=OBJ_ATOL)
+        if key == "powr":
+            _close(ours["p"], theirs["p"], P_ATOL)
+            assert np.all(np.abs(ours["p"][off]) < 1e-6)
+        else:
+            on = np.setdiff1d(np.arange(paper42.N), off)
+            _close(ours["Q"][on], theirs["Q"][on], Q_ATOL)
+
+
+def test_a_power_step_switches_slots_off_exactly(paper42):
+    """No power step leaves a slot between 0 and SCAProblems.OFF, and the slots that were
+    off stay at exactly 0."""
+    off = np.r_[0:6, 36:42]
+    probs, q, p, u, z = _with_slots_off(paper42, off)
+    res = probs.power_step(q, u, z)
+    assert res["status"] == "optimal"
+    assert not np.any((res["p"] > 0.0) & (res["p"] < SCAProblems.OFF))
+    assert np.all(res["p"][off] == 0.0)
+
+
+def test_a_failed_update_is_solved_again_by_a_new_solver(paper42, monkeypatch):
+    """Clarabel's update keeps the first data's equilibration; a failure after an update
+    is retried with a solver built for the new data, which later steps update."""
+    probs = SCAProblems(paper42)
+    _, q, P = initial_guess(paper42, 0, 0)
+    p = P / paper42.p_max
+    u, z = probs.tight_slacks(q, p)
+    first = probs.power_step(q, u, z)
+    cone = probs._cone["powr"]
+    old = cone._solver
+
+    class Failing:
+        def update(self, **kw):
+            pass
+
+        def solve(self):
+            return type("Sol", (), {"status": "NumericalError"})()
+
+    cone._solver = Failing()
+    again = probs.power_step(q, u, z)
+    assert again["status"] == "optimal" and cone._solver is not old and not isinstance(cone._solver, Failing)
+    np.testing.assert_array_equal(again["p"], first["p"])  # a new solver for the same data
