@@ -3,9 +3,9 @@
     PYTHONPATH=TREE python benchmarks/bench_chain.py [--threads 1 2] [--repeat 1]
 
 The paper's geometry at T = 40 and 42 s, L = 100, 400, 1000: the UAV must turn before it
-reaches Bob, and the chain (:class:`nlpsec.chain.ChainRelaxation`) is what certifies
+reaches Bob, and the chain (:class:`nlpsec.relax.ChainRelaxation`) is what certifies
 these cases. For each case the design is the 16-start NLP's (seed 0, ``workers=1``); the
-chain runs at :func:`nlpsec.chain.design_lambda` of it, in frames along it, with cell
+chain runs at :func:`nlpsec.relax.design_lambda` of it, in frames along it, with cell
 tolerance 2.5e-4 (the global backend's at tol = 1e-3), and refines until its bound is
 within 0.1 % of the design (or 100 s). Each row: the bound, why the chain stopped, its
 rounds and boxes, and the chain's wall time (median over repeats; the NLP not counted).
@@ -19,8 +19,7 @@ import statistics
 import time
 
 import nlpsec
-from nlpsec.bound import _lambda_ceiling, _Slots
-from nlpsec.chain import ChainRelaxation, design_lambda
+from nlpsec.relax import ChainRelaxation, Slots, design_lambda, lambda_ceiling
 
 CASES = [(T, L) for T in (40.0, 42.0) for L in (100.0, 400.0, 1000.0)]
 
@@ -32,7 +31,7 @@ def run(threads: int, repeat: int) -> None:
     for T, L in CASES:
         s = nlpsec.Scenario.paper(T=T, L=L)
         sol = nlpsec.solve(s, backend="nlp", starts=16, workers=1)
-        lam = design_lambda(s, sol.trajectory, lam_hi=_lambda_ceiling(_Slots.of(s, 1e-6)))
+        lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s, 1e-6)))
         kw = {"threads": threads} if threads > 1 else {}
         times = []
         for _ in range(repeat):

@@ -6,9 +6,9 @@ At any multiplier λ of the budget (3a) the chain's bound is at least the Lagran
 λ P_bar + (1/N) Σ_n max_P (R_n(P) - λ P)^+ (times 1 - eps) at *every* feasible
 trajectory. This prints it, on 20,001 powers per slot, at the trajectories the global
 backend chooses its λ from: the NLP's design, and the NLP's trajectories fitted to the
-allocations either side of the design's λ (``nlpsec.chain.split_allocations``,
-``globalopt._fitted_design``), at the design's λ and at the chain's λ
-(``nlpsec.chain.design_lambda`` over all of them; ``nlpsec.chain.lagrangian_bound``). A design's AESR / 0.99 is the bound
+allocations either side of the design's λ (``nlpsec.relax.split_allocations``,
+``globalopt.fitted_design``), at the design's λ and at the chain's λ
+(``nlpsec.relax.design_lambda`` over all of them; ``nlpsec.relax.lagrangian_bound``). A design's AESR / 0.99 is the bound
 a 1 % certificate needs. The trajectories are lower estimates of the floor: Ipopt's
 local optima, not a maximum over all trajectories.
 """
@@ -20,9 +20,8 @@ import argparse
 import numpy as np
 
 from nlpsec import Scenario, solve
-from nlpsec.backends.globalopt import _fitted_design
-from nlpsec.bound import _lambda_ceiling, _Slots
-from nlpsec.chain import design_lambda, lagrangian_bound, split_allocations
+from nlpsec.backends.globalopt import fitted_design
+from nlpsec.relax import Slots, design_lambda, lagrangian_bound, lambda_ceiling, split_allocations
 
 
 def main() -> None:
@@ -34,12 +33,12 @@ def main() -> None:
     sol = solve(s, backend="nlp", seed=0)
     q = sol.trajectory
     print(f"design AESR {sol.aesr:.6f}, 1 % line {sol.aesr / 0.99:.6f}")
-    hi = _lambda_ceiling(_Slots.of(s, 1e-6))
+    hi = lambda_ceiling(Slots.of(s, 1e-6))
     lam0 = design_lambda(s, q, lam_hi=hi)
     allocs = split_allocations(s, q, lam0)
     trajs = [("design", q)]
     for P in allocs:
-        d = _fitted_design(s, q, P, seed=0)
+        d = fitted_design(s, q, P, seed=0)
         name = f"fitted to {int(np.sum(P > 0))} slots on, {np.mean(P) / s.p_avg:.3f} of the budget"
         if d is not None:
             trajs.append((name, d[0]))

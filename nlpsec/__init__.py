@@ -5,14 +5,15 @@ Units everywhere: metres, seconds, watts (see :mod:`nlpsec.scenario`).
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import logging
 import math
 
 from . import trajectories
 from .backends import BACKENDS, get_backend
-from .bound import Bound, upper_bound
-from .model import aesr, check_feasible, secrecy_rates
+from .certificate import Certificate
+from .model import FEAS_TOL, aesr, check_feasible, secrecy_rates
 from .scenario import InfeasibleScenarioError, Scenario
 from .parallel import auto_workers
 from .solution import SOLUTION_PRESENT, STATUSES, Solution, SolverStats, StartResult
@@ -23,9 +24,21 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = [
     "Scenario", "InfeasibleScenarioError", "Solution", "StartResult", "SolverStats", "STATUSES", "SOLUTION_PRESENT",
-    "SCHEMES", "BACKENDS", "solve", "aesr", "check_feasible", "secrecy_rates",
-    "Bound", "upper_bound",
+    "SCHEMES", "BACKENDS", "solve", "aesr", "check_feasible", "secrecy_rates", "FEAS_TOL",
+    "Bound", "upper_bound", "Certificate",
 ]
+
+#: Names served from :mod:`nlpsec.relax` on first use: the relaxation's compiled kernels
+#: (numba) load only in a process that bounds, never in the NLP's worker processes.
+_FROM_RELAX = ("Bound", "upper_bound")
+
+
+def __getattr__(name: str):
+    if name in _FROM_RELAX:
+        value = getattr(importlib.import_module(".relax", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __version__ = "0.1.0"
 

@@ -40,9 +40,16 @@ __all__ = [
     "aesr",
     "FeasibilityReport",
     "check_feasible",
+    "FEAS_TOL",
 ]
 
 LN2 = math.log(2.0)
+
+#: The relative constraint tolerance of :func:`check_feasible`'s default: each constraint
+#: of (7) may be exceeded by this fraction of its scale. The certified relaxation
+#: (:mod:`nlpsec.relax`) widens its sets by the same amount, so its bound covers every
+#: design this check accepts.
+FEAS_TOL = 1e-6
 
 
 def dispersion_coefficients(scenario: Scenario) -> tuple[float, float]:
@@ -199,12 +206,12 @@ class FeasibilityReport:
         return f"{'feasible' if self.ok else 'INFEASIBLE'} (worst: {name} {value:.3g}, tol {self.tol:g})"
 
 
-def check_feasible(scenario: Scenario, trajectory, power, tol: float = 1e-6) -> FeasibilityReport:
+def check_feasible(scenario: Scenario, trajectory, power, tol: float = FEAS_TOL) -> FeasibilityReport:
     """Check a design against constraints (1a), (1b), (3a), (3b) of problem (7).
 
     Independent of any solver: the point is taken as given. Each violation is
-    relative to the constraint's scale (see :class:`FeasibilityReport`), so
-    ``tol=1e-6`` allows, e.g., 1e-5 m of excess travel per 10 m slot; P >= 0 in (3b)
+    relative to the constraint's scale (see :class:`FeasibilityReport`), so the default
+    ``tol=FEAS_TOL`` (1e-6) allows, e.g., 1e-5 m of excess travel per 10 m slot; P >= 0 in (3b)
     must hold exactly.
     """
     q, p = _as_arrays(scenario, trajectory, power)

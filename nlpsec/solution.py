@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from .model import FeasibilityReport, aesr, check_feasible, secrecy_rates
+from .certificate import Certificate
+from .model import FEAS_TOL, FeasibilityReport, aesr, check_feasible, secrecy_rates
 from .scenario import Scenario
 
 __all__ = [
@@ -158,6 +159,9 @@ class Solution:
         backend computes one.
     certified_gap : float or None
         (upper_bound - aesr) / upper_bound, or 0.0 when upper_bound <= the run's atol.
+    certificate : Certificate or None
+        What a backend that computes a certified bound (``"global"``) established: the
+        bound, the gap, what ended the run and its counts.
     info : dict
         Backend-specific diagnostics (JSON-ready values).
     """
@@ -181,6 +185,7 @@ class Solution:
     stats: SolverStats = field(default_factory=SolverStats)
     upper_bound: float | None = None
     certified_gap: float | None = None
+    certificate: Certificate | None = None
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -191,7 +196,7 @@ class Solution:
 
     @classmethod
     def from_design(
-        cls, scenario: Scenario, trajectory, power, *, status: str, tol: float = 1e-6, **fields
+        cls, scenario: Scenario, trajectory, power, *, status: str, tol: float = FEAS_TOL, **fields
     ) -> "Solution":
         """Wrap a design: check feasibility, then evaluate the exact AESR on it.
 
@@ -257,6 +262,7 @@ class Solution:
             "aesr": self.aesr,
             "upper_bound": self.upper_bound,
             "certified_gap": self.certified_gap,
+            "certificate": None if self.certificate is None else self.certificate.to_dict(),
             "scenario": self.scenario.to_dict(),
             "trajectory": arr(self.trajectory),
             "power": arr(self.power),
@@ -293,6 +299,7 @@ class Solution:
             starts=tuple(StartResult(**{k: v for k, v in r.items() if k in _START_FIELDS}) for r in d.get("starts", [])),
             history=tuple(d.get("history", [])), upper_bound=d.get("upper_bound"),
             certified_gap=d.get("certified_gap"), info=d.get("info", {}),
+            certificate=None if d.get("certificate") is None else Certificate.from_dict(d["certificate"]),
         )
         if d["trajectory"] is None:
             feas = d["feasibility"]

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import nlpsec
 from nlpsec import Scenario, aesr, check_feasible, solve
-from nlpsec.bound import upper_bound as _upper_bound
+from nlpsec.relax import upper_bound as _upper_bound
 
 REFERENCE = json.loads((pathlib.Path(__file__).parent / "reference_values.json").read_text())
 
@@ -24,6 +24,18 @@ def assert_valid_solution(sol, tol=1e-6):
     assert sol.aesr == aesr(sol.scenario, sol.trajectory, sol.power)
     assert np.all(sol.power >= 0.0), "returned power must be >= 0 exactly"
     assert np.isfinite(sol.aesr)
+
+
+# ---- scenarios several test modules use (Scenario.paper keyword arguments) --------
+# The two geometries of issue 10 (random Bob, Eve, start and end).
+TURN67 = dict(T=67.0, L=1000.0, bob=(-276.2, 17.2), eve=(-40.7, -437.7), q_start=(113.1, 282.1),
+              q_end=(74.4, -191.9))
+HIDDEN87 = dict(T=87.0, L=100.0, bob=(-122.3, 256.3), eve=(284.6, -487.2), q_start=(-162.7, -392.2),
+                q_end=(262.0, -311.7))
+# a tiny optimum at the edge of reach (the geometry study's geometry 47, seed 0): the
+# positive rate lies in a small region near slots 7-12, so most cells are zero cells
+TINY50 = dict(T=50.0, L=400, bob=(-239.8, -320.6), eve=(351.5, -307.1), q_start=(38.5, -261.9),
+              q_end=(68.0, 202.4))
 
 
 # ---- results computed once per test session --------------------------------------
@@ -58,7 +70,10 @@ def solved(scenario, backend="nlp", scheme="jtpo", seed=0, **options):
 def shared_bounds(monkeypatch):
     """Code under test that calls ``nlpsec.upper_bound`` in this process (the harness run
     in-process, backend "global") gets the session's bounds: the same values, computed once."""
+    from nlpsec.backends import globalopt
+
     monkeypatch.setattr(nlpsec, "upper_bound", bound_of)
+    monkeypatch.setattr(globalopt, "upper_bound", bound_of)
 
 
 @pytest.fixture(scope="session")

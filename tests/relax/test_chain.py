@@ -1,89 +1,43 @@
-"""The chain relaxation's pieces, and the time limits of the certified bound and of backend
-"global": a limit cuts the work, never the validity (a cut bound is looser and still above
-every feasible design), and the status says that the limit was hit. Wall times themselves
-are measured in benchmarks/bench_global.py.
+"""The chain relaxation (nlpsec.relax.chain): its cells, compatibility, programme and refinement.
+
+A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
 """
 
 import math
 
 import numpy as np
 import pytest
-from conftest import REFERENCE, assert_valid_solution, random_designs
+from conftest import TINY50, TURN67, random_designs, scenarios
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
-from nlpsec.chain import IDLE_VALUE, _stalled
 from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
-
-
-def test_a_cut_bound_is_valid_and_says_so(paper42):
-    b = upper_bound(paper42, time_limit=0.05)
-    assert b.status == "time_limit" and "time limit" in b.message
-    assert b.params["time_limit"] == 0.05
-    assert math.isfinite(b.value)
-    best = max(aesr(paper42, q, p) for q, p in random_designs(paper42, np.random.default_rng(3), 20))
-    assert b.value >= max(best, REFERENCE["nlp"]["jtpo"]["T42_L400"])
-
-
-@pytest.mark.parametrize("value", [0, -1.0, math.nan, True, "10"])
-def test_bad_time_limit_names_the_field(paper42, value):
-    with pytest.raises(ValueError, match="time_limit"):
-        upper_bound(paper42, time_limit=value)
+from nlpsec.primal import project_path
+from nlpsec.relax import ChainRelaxation, design_lambda, lambda_ceiling
+from nlpsec.relax.chain import IDLE_VALUE, stalled
+from nlpsec.relax.chain.cells import shrink_to_set
+from nlpsec.relax.chain.compat import max_compatible
+from nlpsec.relax.slots import REL, Slots
 
 
 def test_stall_rule():
     # too few rounds, or already below the goal, or an infinite bound: never stalled
-    assert not _stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, time_left=100.0)
-    assert not _stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, time_left=100.0)
-    assert not _stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, time_left=100.0)
+    assert not stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, time_left=100.0)
+    assert not stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, time_left=100.0)
+    assert not stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, time_left=100.0)
     # no progress over the last half: stalled
-    assert _stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, time_left=100.0)
+    assert stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, time_left=100.0)
     # 0.1 per second from 1.5 to 1.0 needs 5 s: stalled with 4 s left, not with 6 s
     hist = [(1.0, 1.7), (2.0, 1.6), (3.0, 1.5)]
-    assert _stalled(hist, goal=1.0, time_left=4.0)
-    assert not _stalled(hist, goal=1.0, time_left=6.0)
+    assert stalled(hist, goal=1.0, time_left=4.0)
+    assert not stalled(hist, goal=1.0, time_left=6.0)
 
-
-def test_global_within_a_short_limit_returns_a_covered_design(paper42):
-    # the pivot search asked for (off by default with the chain on): the first bound gets
-    # half of the 3 s, is cut, and says so
-    sol = solve(paper42, backend="global", time_limit=3.0, bound_options={"pivot_evals": 384})
-    assert_valid_solution(sol)
-    assert sol.status == "time_limit"       # 0.1 % at T = 42 s is not certified in 3 s
-    assert sol.upper_bound >= sol.aesr > 0.0
-    assert sol.certified_gap == pytest.approx((sol.upper_bound - sol.aesr) / sol.upper_bound)
-    assert sol.info["bound_status"] == "time_limit"
-
-
-def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):
-    import nlpsec
-
-    seen = {}
-    real = nlpsec.upper_bound
-
-    def spy(scenario, **kw):
-        seen.update(kw)
-        return real(scenario, **kw)
-
-    monkeypatch.setattr(nlpsec, "upper_bound", spy)
-    s = Scenario.paper(T=25.0)        # a short route: the bound and the search are quick
-    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False)
-    assert seen["time_limit"] == pytest.approx(4.0)
-    assert "pivot_evals" not in seen                 # the chain off: the pivot search on
-    solve(s, backend="global", time_limit=2.0, starts=2, sca=False)
-    assert seen["pivot_evals"] == 0                  # the chain on: its bound supersedes it
-    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False,
-          bound_options={"time_limit": 1.0})
-    assert seen["time_limit"] == 1.0
-
-
-# ---- the chain's cells shrunk to the reachable sets (soundness) ---------------------
 
 @pytest.mark.parametrize("seed", range(3))
 def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
-    from nlpsec.bound import _Slots
-    from nlpsec.chain import _shrink_to_set
 
-    s = _Slots.of(Scenario.paper(T=25.0), 1e-6)
+    s = Slots.of(Scenario.paper(T=25.0), 1e-6)
     rng = np.random.default_rng(seed)
     k = 4000
     slot = rng.integers(0, s.N, k)
@@ -93,7 +47,7 @@ def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
     y0 = y_lo + (y_hi - y_lo) * rng.uniform(-0.2, 1.0, k)
     w = rng.exponential(5.0, k)
     cells = np.column_stack([x0, x0 + w, y0, y0 + w * rng.uniform(0.2, 5.0, k)])
-    out = _shrink_to_set(s, slot, cells)
+    out = shrink_to_set(s, slot, cells)
     assert np.all(out[:, 0] >= cells[:, 0]) and np.all(out[:, 1] <= cells[:, 1])
     assert np.all(out[:, 2] >= cells[:, 2]) and np.all(out[:, 3] <= cells[:, 3])
     # points of the cell that lie in S_n (both discs) must lie in the shrunk cell
@@ -114,7 +68,6 @@ def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
-    from nlpsec.chain import _max_compatible
 
     rng = np.random.default_rng(seed)
 
@@ -128,7 +81,7 @@ def test_max_over_compatible_boxes_equals_the_brute_force_maximum(seed):
     FA = rng.normal(size=700)
     FA[rng.random(700) < 0.1] = -np.inf
     reach2 = 10.0**2
-    best, src = _max_compatible(A, FA, B, reach2)
+    best, src = max_compatible(A, FA, B, reach2)
     dx = np.maximum(np.maximum(A[None, :, 0] - B[:, None, 1], B[:, None, 0] - A[None, :, 1]), 0.0)
     dy = np.maximum(np.maximum(A[None, :, 2] - B[:, None, 3], B[:, None, 2] - A[None, :, 3]), 0.0)
     ok = dx * dx + dy * dy <= reach2
@@ -160,7 +113,6 @@ def test_the_tree_search_matches_brute_force_on_clustered_boxes_with_floors(seed
     # of reach of another, larger boxes around, ties in the values, -inf values, floors
     # (the jumps over skippable slots), and boxes in two frames: the best value and the
     # first index of it (stable order by decreasing value), as over every pair
-    from nlpsec.chain import _max_compatible
 
     rng = np.random.default_rng(seed)
 
@@ -182,7 +134,7 @@ def test_the_tree_search_matches_brute_force_on_clustered_boxes_with_floors(seed
         fa, fb = frames if frames else ((1.0, 0.0), (1.0, 0.0))
         gap2 = np.maximum(_gaps2(A, fa, B, fb), _gaps2(B, fb, A, fa).T)
         counts = (FA[None, :] > floor[:, None]) & (FA[None, :] > -np.inf)
-        best, src = _max_compatible(A, FA, B, reach2, frames=frames, floor=floor)
+        best, src = max_compatible(A, FA, B, reach2, frames=frames, floor=floor)
         # exact in reach, and within the search's widening of the reach (4e-6 of the
         # boxes' scale, about 1e-4 m here): a pair in between may count or not
         for reach_, check in ((reach2, "at least"), ((math.sqrt(reach2) + 1e-3) ** 2, "at most")):
@@ -200,25 +152,9 @@ def test_the_tree_search_matches_brute_force_on_clustered_boxes_with_floors(seed
         assert 0 < has.sum() < has.size        # both outcomes occur
 
 
-def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(monkeypatch):
-    import nlpsec
-
-    s = Scenario.paper(T=25.0)
-    b = upper_bound(s, pivot_evals=0)
-    monkeypatch.setattr(nlpsec, "upper_bound", lambda *a, **k: pytest.fail("the bound was recomputed"))
-    sol = solve(s, backend="global", bound=b, time_limit=5.0, starts=2, sca=False, chain=False)
-    assert_valid_solution(sol)
-    assert sol.info["first_bound"] == b.value and sol.upper_bound <= b.value
-    with pytest.raises(ValueError, match="bound must be a nlpsec.Bound computed for this scenario"):
-        solve(Scenario.paper(T=30.0), backend="global", bound=b)
-    with pytest.raises(ValueError, match="bound must be"):
-        solve(s, backend="global", bound=b.value)
-
-
 def test_a_chain_built_past_its_deadline_is_quick_and_valid():
     import time
 
-    from nlpsec.chain import ChainRelaxation
 
     s = Scenario.paper(T=25.0)
     b = upper_bound(s, pivot_evals=0)
@@ -227,80 +163,6 @@ def test_a_chain_built_past_its_deadline_is_quick_and_valid():
     best = max(aesr(s, q, p) for q, p in random_designs(s, np.random.default_rng(5), 20))
     assert best > 0 and st.value >= best
 
-
-@pytest.fixture(scope="module")
-def design25():
-    s = Scenario.paper(T=25, L=400)
-    return s, solve(s, backend="nlp", starts=4, workers=1)
-
-
-def _lagrangian_at(s, q):
-    """The Lagrangian bound of (3a) at trajectory q as a function of λ (4001 powers)."""
-    P = np.linspace(0, s.p_max, 4001)
-    d_b2, d_e2 = distances_sq(s, q)
-    R = rate_bracket(s.xi0 * P / d_b2[:, None], s.xi0 * P / d_e2[:, None], *dispersion_coefficients(s))
-    return lambda l: (1 - s.eps_bob) * (l * s.p_avg + np.mean(np.maximum(np.max(R - l * P, axis=1), 0)))
-
-
-def test_design_lambda_minimises_the_lagrangian_at_the_trajectory(design25):
-    # the chain's multiplier: at the best design's trajectory of the paper's T = 25 s,
-    # L = 400, the Lagrangian bound is smallest there, well below its value at the first
-    # bound's multiplier (2.60), and still above the design's AESR (weak duality)
-    from nlpsec.bound import _lambda_ceiling, _Slots
-    from nlpsec.chain import design_lambda
-
-    s, sol = design25
-    hi = _lambda_ceiling(_Slots.of(s, 1e-6))
-    lam = design_lambda(s, sol.trajectory, lam_hi=hi)
-    assert 0 < lam < hi
-    lagrangian = _lagrangian_at(s, sol.trajectory)
-    at = lagrangian(lam)
-    assert at >= sol.aesr - 1e-9
-    from nlpsec.chain import lagrangian_bound   # the package's own, on the same grid
-
-    assert lagrangian_bound(s, sol.trajectory, lam, points=4001) == pytest.approx(at, rel=1e-12)
-    for other in np.linspace(0, 3 * lam, 31):
-        assert at <= lagrangian(other) + 1e-6
-    assert lagrangian(2.6) > at + 0.01
-
-
-def test_the_chain_lambda_sees_the_trajectories_fitted_to_the_split_allocations(design25):
-    # at the design's λ the Lagrangian at its trajectory has a kink between two
-    # allocations, one below the budget and one above it; the NLP at the lower one's
-    # budget flies a trajectory whose Lagrangian at that λ is larger than the design's,
-    # and design_lambda over both trajectories moves λ to where the larger of the two is
-    # smallest (lower than either at the design's λ)
-    from nlpsec.backends.globalopt import _fitted_design
-    from nlpsec.bound import _lambda_ceiling, _Slots
-    from nlpsec.chain import design_lambda, split_allocations
-
-    s, sol = design25
-    q = sol.trajectory
-    hi = _lambda_ceiling(_Slots.of(s, 1e-6))
-    lam = design_lambda(s, q, lam_hi=hi)
-    assert split_allocations(s, q, 0.0) == []
-    allocs = split_allocations(s, q, lam)
-    means = sorted(float(np.mean(a)) for a in allocs)
-    assert len(allocs) == 2 and means[0] < s.p_avg < means[1]
-    assert all(np.all((a >= 0) & (a <= s.p_max)) for a in allocs)
-    low = min(allocs, key=np.mean)
-    d = _fitted_design(s, q, low, seed=0)
-    assert d is not None
-    fitted = d[0]
-    assert check_feasible(s, fitted, np.zeros(s.N)).ok and np.mean(d[1]) <= np.mean(low) * (1 + 1e-5)
-    at_design, at_fitted = _lagrangian_at(s, q), _lagrangian_at(s, fitted)
-    assert at_fitted(lam) > at_design(lam) + 1e-4
-
-    def both(l):
-        return max(at_design(l), at_fitted(l))
-
-    lam2 = design_lambda(s, q, lam_hi=hi, others=[fitted])
-    assert both(lam2) < both(lam) - 5e-5
-    for other in np.linspace(0, 3 * lam, 61):
-        assert both(lam2) <= both(other) + 1e-6
-
-
-# ---- cells in frames along the motion (soundness) ---------------------------------
 
 def _rotated(box, c, s):
     """Points (k, 2) spread over a box (u0, u1, v0, v1) of a frame (cos c, sin s), corners included."""
@@ -312,7 +174,6 @@ def _rotated(box, c, s):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_boxes_in_two_frames_are_compatible_whenever_two_of_their_points_are(seed):
-    from nlpsec.chain import _max_compatible
 
     rng = np.random.default_rng(seed)
     ta, tb = rng.uniform(-np.pi, np.pi, 2)
@@ -326,7 +187,7 @@ def test_boxes_in_two_frames_are_compatible_whenever_two_of_their_points_are(see
     B[:10, :2] += 200.0          # out of reach of every A box
     FA = rng.normal(size=150)
     reach2 = 8.0**2
-    best, _ = _max_compatible(A, FA, B, reach2, frames=(fa, fb))
+    best, _ = max_compatible(A, FA, B, reach2, frames=(fa, fb))
     pa = [_rotated(a, *fa) for a in A]
     near = 0
     for j, b in enumerate(B):
@@ -338,13 +199,12 @@ def test_boxes_in_two_frames_are_compatible_whenever_two_of_their_points_are(see
                 assert best[j] >= FA[i]
     assert near > 0 and np.any(best == -np.inf)
     # one frame for both: the exact box distance, as without frames
-    same, _ = _max_compatible(A, FA, B, reach2, frames=(fa, fa))
-    plain, _ = _max_compatible(A, FA, B, reach2)
+    same, _ = max_compatible(A, FA, B, reach2, frames=(fa, fa))
+    plain, _ = max_compatible(A, FA, B, reach2)
     assert np.array_equal(same, plain)
 
 
 def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
-    from nlpsec.chain import ChainRelaxation
 
     s = Scenario.paper(T=25.0)
     rng = np.random.default_rng(11)
@@ -352,7 +212,7 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
     along = designs[0][0]                        # any trajectory orients the frames
     b = upper_bound(s, pivot_evals=0)
     c = ChainRelaxation(s, b.lam, along=along)
-    assert c.rotated
+    assert c.frames.rotated
     st = c.refine(0.0, target=0.0, time_limit=3.0)   # no pruning: every cell stays
     # every point of every design lies in a cell of its slot (in that slot's frame), or,
     # in a skippable slot, where no power earns more than IDLE_VALUE (a zero cell, dropped)
@@ -364,8 +224,8 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
                                               *dispersion_coefficients(s)), nan=0.0) - b.lam * grid, axis=1)
         assert np.all(g[np.setdiff1d(np.arange(s.N), c.active)] <= IDLE_VALUE)   # idle or skipped
         for n in c.active:
-            u = c.cos[n] * q[n, 0] + c.sin[n] * q[n, 1]
-            v = -c.sin[n] * q[n, 0] + c.cos[n] * q[n, 1]
+            u = c.frames.cos[n] * q[n, 0] + c.frames.sin[n] * q[n, 1]
+            v = -c.frames.sin[n] * q[n, 0] + c.frames.cos[n] * q[n, 1]
             cells = c.cells[c.slot == n]
             tol = 1e-9 * (1 + abs(u) + abs(v))
             inside = ((cells[:, 0] - tol <= u) & (u <= cells[:, 1] + tol)
@@ -375,24 +235,6 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
     ref = solve(s, backend="nlp", starts=2, workers=1)
     assert st.value >= max(best, ref.aesr) and math.isfinite(st.value)
     assert st.rounds >= 2
-
-
-def test_a_per_group_box_budget_gives_valid_looser_values():
-    # the chain's cells each get at most BOXES_PER_CELL boxes (one hard cell, a sliver
-    # where no feasible point is found, cannot spend the others' share): a group stopped
-    # by its budget keeps its open boxes' bounds, which stay above its maximum
-    from nlpsec.bound import _branch_and_bound, _Slots
-
-    s = _Slots.of(Scenario.paper(T=42.0), 1e-6)
-    groups = np.arange(s.N)
-    kw = dict(rtol=1e-6, atol=1e-9, max_boxes=4_000_000, max_rounds=200)
-    fine = _branch_and_bound(s, 6.0, groups, **kw)
-    capped = _branch_and_bound(s, 6.0, groups, max_per_group=100, **kw)
-    assert fine["closed"] and not capped["closed"]
-    assert capped["boxes"] < fine["boxes"]
-    # the fine values are within their tolerance of each slot's maximum
-    assert np.all(capped["upper"] >= fine["upper"] - 1e-6 * np.abs(fine["upper"]) - 1e-9)
-    assert np.all(capped["upper"] >= fine["lower"])
 
 
 @pytest.fixture(scope="module")
@@ -407,11 +249,9 @@ def test_cells_pruned_at_the_target_keep_the_bound_above_designs_below_it(design
     # the incumbent; a design between the two (here the NLP's, with the incumbent set 5 %
     # below it) passes through pruned cells, and the bound must still be above it. Two
     # threads (the DP's passes and the cells' values side by side) give the same bound.
-    from nlpsec.bound import _lambda_ceiling, _Slots
-    from nlpsec.chain import ChainRelaxation, design_lambda
 
     s, sol = design42
-    lam = design_lambda(s, sol.trajectory, lam_hi=_lambda_ceiling(_Slots.of(s, 1e-6)))
+    lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s, 1e-6)))
     c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=1e-3, threads=threads)
     st = c.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, time_limit=60.0)
     assert st.reason == "target" and c.pruned > 0
@@ -427,7 +267,6 @@ def test_cells_pruned_at_the_target_keep_the_bound_above_designs_below_it(design
 
 @pytest.mark.parametrize("value", [0, -1, 1.5, True])
 def test_chain_threads_must_be_a_positive_integer(value):
-    from nlpsec.chain import ChainRelaxation
 
     with pytest.raises(ValueError, match="threads must be an integer >= 1"):
         ChainRelaxation(Scenario.paper(T=42.0), 1.0, threads=value)
@@ -441,16 +280,17 @@ def test_a_forked_child_runs_a_threaded_chain(monkeypatch):
     import multiprocessing
     import warnings
 
-    from nlpsec import chain
+    from nlpsec.relax import threads
+    from nlpsec.relax.chain import refine
 
-    monkeypatch.setattr(chain, "THREAD_CELLS", 64)    # the threaded path on a small chain
+    monkeypatch.setattr(refine, "THREAD_CELLS", 64)    # the threaded path on a small chain
     s = Scenario.paper(T=25.0)
     lam = upper_bound(s, pivot_evals=0).lam
 
     def run():
-        return chain.ChainRelaxation(s, lam, threads=2).refine(0.0, target=0.0, time_limit=1.0).rounds
+        return ChainRelaxation(s, lam, threads=2).refine(0.0, target=0.0, time_limit=1.0).rounds
 
-    assert run() >= 1 and chain._EXECUTOR is not None       # the parent's thread exists
+    assert run() >= 1 and threads._EXECUTOR is not None       # the parent's thread exists
     ctx = multiprocessing.get_context("fork")
     q = ctx.Queue()
     with warnings.catch_warnings():
@@ -463,12 +303,6 @@ def test_a_forked_child_runs_a_threaded_chain(monkeypatch):
         p.kill()
         p.join()
     assert not hung and p.exitcode == 0 and q.get(timeout=5) >= 1
-
-
-# a tiny optimum at the edge of reach (the geometry study's geometry 47, seed 0): the
-# positive rate lies in a small region near slots 7-12, so most cells are zero cells
-TINY50 = dict(T=50.0, L=400, bob=(-239.8, -320.6), eve=(351.5, -307.1), q_start=(38.5, -261.9),
-              q_end=(68.0, 202.4))
 
 
 def _lagrangian_values(s, lam, trajectories):
@@ -490,8 +324,6 @@ def test_skippable_slots_keep_every_trajectory_below_the_chain():
     # including those through the dropped zero cells, must stay below the chain's bound.
     # Trajectories: the chain's own best paths and random perturbations of them, made
     # feasible by project_path, so that they run through the positive region and beside it
-    from nlpsec.backends.globalopt import project_path
-    from nlpsec.chain import ChainRelaxation
 
     s = Scenario.paper(**TINY50)
     rng = np.random.default_rng(5)
@@ -517,8 +349,6 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
     # the DP against the rule it implements, over every pair of cells: a chain visits a
     # cell of every kept slot, may jump over skippable ones (cells of slots n < m within
     # (m - n) moves), may start after and end before skippable slots only
-    from nlpsec.bound import _REL
-    from nlpsec.chain import ChainRelaxation
 
     s = Scenario.paper(**TINY50)
     rng = np.random.default_rng(seed)
@@ -534,7 +364,8 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
     skipped = chain.skip[chain.slot]
     chain.value = np.where(skipped, rng.uniform(0.0, 0.02, chain.slot.size), rng.uniform(0.0, 1.0, chain.slot.size))
     chain._dp = None
-    total, through, _ = chain._chains()
+    dp = chain._chains()
+    total, through = dp.total, dp.through
     const = chain.idle_sum + IDLE_VALUE * np.count_nonzero(chain.skip)
     c, slot, v = chain.cells, chain.slot, chain.value
     pos = {n: k for k, n in enumerate(act)}
@@ -554,7 +385,7 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
             j = np.flatnonzero(ok_k[order])
             gx = np.maximum(np.maximum(c[j, 0] - c[i, 1], c[i, 0] - c[j, 1]), 0.0)
             gy = np.maximum(np.maximum(c[j, 2] - c[i, 3], c[i, 2] - c[j, 3]), 0.0)
-            reach = np.abs(slot[i] - slot[j]) * chain.s.step_relaxed * (1 + _REL) * widen
+            reach = np.abs(slot[i] - slot[j]) * chain.s.step_relaxed * (1 + REL) * widen
             near = gx * gx + gy * gy <= reach * reach
             F[i] = v[i] + max(best, np.max(F[j[near]], initial=-np.inf))
         return F
@@ -564,9 +395,32 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
         ends = np.array([not kept[k + 1:].any() for k in kidx])
         return F + Bk - v + const, np.max(F[ends]) + const
 
-    assert not chain.rotated and chain.skip[act].any() and (~chain.skip[act]).any()
+    assert not chain.frames.rotated and chain.skip[act].any() and (~chain.skip[act]).any()
     # the DP widens the reach by 4e-6 of the boxes' coordinates (float32 rounding): a few
     # more pairs, never fewer; 1e-3 of a move covers that here
     (lo_through, lo_total), (hi_through, hi_total) = through_and_total(1.0), through_and_total(1.0 + 1e-3)
     assert lo_total - 1e-9 <= total <= hi_total + 1e-9
     assert np.all(lo_through - 1e-9 <= through) and np.all(through <= hi_through + 1e-9)
+
+
+@settings(max_examples=5)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31))
+def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
+    rng = np.random.default_rng(seed)
+    designs = list(random_designs(scenario, rng, 20))
+    best = max(aesr(scenario, q, p) for q, p in designs)
+    lam = float(rng.uniform(0.0, 2.0)) * scenario.xi0 / scenario.H**2
+    chain = ChainRelaxation(scenario, lam)
+    state = chain.refine(best, target=0.0, time_limit=0.5, max_cells=10_000)
+    assert state.value >= best
+    # without pruning (incumbent 0) the bound covers every design too
+    free = ChainRelaxation(scenario, lam).refine(0.0, target=0.0, time_limit=0.3, max_cells=10_000)
+    assert free.value >= best
+
+
+@pytest.mark.slow
+def test_chain_tightens_the_turning_geometry():
+    s = Scenario.paper(**TURN67)
+    b = upper_bound(s)
+    state = ChainRelaxation(s, b.lam).refine(0.408424, target=0.0, time_limit=4.0)
+    assert 0.408424 <= state.value < b.value

@@ -1,0 +1,46 @@
+"""Feasible designs from the relaxation (nlpsec.primal).
+
+A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
+"""
+
+
+import numpy as np
+from conftest import HIDDEN87
+
+from nlpsec import Scenario, aesr, check_feasible, trajectories
+from nlpsec.primal import budget_power, project_path, via_point_design
+
+
+def test_via_point_design_is_feasible_and_finds_the_hidden_positive_rate():
+    s = Scenario.paper(**HIDDEN87)
+    # the issue's design: slot 41 at the reachable point nearest Bob, P_max there only
+    q, P = via_point_design(s, 41, (-64.30, -2.14))
+    assert check_feasible(s, q, P).ok and np.all(P >= 0)
+    assert aesr(s, q, P) > 0.0
+    assert np.mean(budget_power(s, q)) <= s.p_avg
+
+
+def test_project_path_returns_the_nearest_feasible_trajectory():
+    # the chain's best path moves a little over v_max dt; the projection must pass the
+    # mobility check and stay close, where a blend with a full-speed design cannot
+
+    s = Scenario.paper(T=40.0)
+    line = trajectories.line_segment(s)
+    rng = np.random.default_rng(3)
+    for scale in (0.0, 1e-3, 1.0, 30.0):
+        path = line + rng.normal(0.0, scale, line.shape)
+        q = project_path(s, path)
+        assert check_feasible(s, q, np.zeros(s.N)).ok
+        assert np.all(np.linalg.norm(np.diff(q, axis=0), axis=1) <= s.v_max * s.dt)
+        if scale == 0.0:      # feasible at full speed: moved by the 1e-7 margin per move and
+            # by Clarabel's tolerance (measured: 2.5e-4 m on this 40-slot path)
+            assert np.max(np.abs(q - line)) < 1e-4 * s.v_max * s.dt
+    # q_start and q_end exactly N - 1 full moves apart (T = 21 s): only the straight
+    # flight is feasible, and the cones' margin must not make the QP infeasible
+    full = Scenario.paper(T=21.0)
+    q = project_path(full, rng.normal(150.0, 5.0, (full.N, 2)))
+    assert q is not None and check_feasible(full, q, np.zeros(full.N)).ok
+    stretched = line * 1.001 - np.asarray(s.q_start) * 0.001   # every move 0.1 % too long
+    q = project_path(s, stretched)
+    assert check_feasible(s, q, np.zeros(s.N)).ok
+    assert np.max(np.abs(q - stretched)) < 0.01 * s.v_max * s.dt * s.N
