@@ -46,7 +46,8 @@ from .scenario import Scenario
 from .solution import Solution, SolverStats, StartResult, count_local_optima
 from .starts import initial_guess
 
-__all__ = ["StartTask", "StartResult", "repair", "evaluate", "best_result", "make_tasks", "run_all", "solve"]
+__all__ = ["StartTask", "StartResult", "repair", "evaluate", "best_result", "make_tasks", "run_all", "solve",
+           "check_run_arguments"]
 
 log = logging.getLogger(__name__)
 
@@ -198,7 +199,7 @@ def _never_below_a_seen_point(best: StartResult | None, seen) -> StartResult | N
     return top
 
 
-def _check_run_arguments(seed, workers, callback) -> None:
+def check_run_arguments(seed, workers, callback) -> None:
     """ValueErrors, before any solver runs, for the arguments every backend shares."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
@@ -228,7 +229,7 @@ def solve(scenario: Scenario, backend: str, scheme: str, scheme_trajectory=None,
     options : dict
         The backend's options, passed to ``run_start`` and ``refine``.
     """
-    _check_run_arguments(seed, workers, callback)
+    check_run_arguments(seed, workers, callback)
     if starts <= 1:  # one start (and the init): no pool to start up for it
         workers = 1
     t0 = time.perf_counter()

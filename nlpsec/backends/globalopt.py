@@ -27,8 +27,16 @@ local backends as its primal search:
    Ipopt start.
 
 The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol), else
-``time_limit`` with the best design and bound found; :class:`nlpsec.Certificate` says
-what was certified and what ended the run.
+``max_iter`` with the best design and bound found (``time_limit`` when the clock ended
+the run); :class:`nlpsec.Certificate` says what was certified and what ended the run.
+
+Work, not time: the relaxation's effort is counted in work units that do not depend on
+the machine (a box bounded, or :data:`~nlpsec.relax.chain.refine.DP_WEIGHT` per cell per
+round of the chain's DP), and the local solves are counted (every start, every
+refinement), so the same call on the same inputs returns the same design, bound and
+status on one machine whatever its load, in one or several processes. ``time_limit`` is
+only a cap: where it ends a run first, the status says so and the result depends on the
+machine's speed at that moment.
 """
 
 from __future__ import annotations
@@ -43,10 +51,12 @@ import numpy as np
 
 from ..certificate import Certificate
 from ..model import FEAS_TOL, aesr as exact_aesr, check_feasible
+from ..multistart import check_run_arguments
 from ..parallel import auto_workers, default_workers
 from ..primal import budget_power, dual_pruned_power, feasible_blend, project_path, via_point_design
 from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lambda_ceiling, split_allocations,
                      upper_bound)
+from ..relax.chain.refine import BYTES_PER_CELL, DP_WEIGHT
 from ..scenario import Scenario
 from ..solution import SOLUTION_PRESENT, Solution
 from ..trajectories import line_segment
@@ -57,21 +67,28 @@ __all__ = ["solve", "Candidate", "CandidatePool", "fitted_design"]
 
 log = logging.getLogger(__name__)
 
-#: Fractions of ``time_limit`` by which the first bound and the multi-start must end.
+#: Work units [boxes and DP cells, :data:`nlpsec.relax.chain.refine.DP_WEIGHT`] of a run
+#: by default: about the relaxation's work that a 2-core machine does in a minute.
+WORK_LIMIT = 100_000_000
+#: Memory [bytes] the chain relaxation's cells may take by default.
+MEMORY_LIMIT = 2 * 1024**3
+#: Fractions of the work limit (and of ``time_limit``, if given) the first bound may
+#: take, and of ``time_limit`` after which the multi-start takes no new start.
 BOUND_SHARE = 0.5
 SEARCH_SHARE = 0.8
 #: Fraction of ``time_limit`` kept back from the chain relaxation: its last round runs
-#: past its own limit.
+#: past the cap.
 CHAIN_RESERVE = 0.05
-#: The chain runs in calls of this fraction of ``time_limit`` (at least 6 of its last
-#: DPs: a call starts with one and must leave room for splits and the next), each followed
-#: by an Ipopt start from its best path when that path is new.
+#: The chain runs in calls of this fraction of the work limit (at least 6 DPs of its
+#: cells: a call starts with one and must leave room for splits and the next), each
+#: followed by an Ipopt start from its best path when that path is new.
 CHAIN_SLICE = 0.25
 #: The chain's cells get this share of ``tol`` as their branch-and-bound tolerance.
 CELL_TOL_SHARE = 0.25
 
-_DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "time_limit": 60.0, "chain": True, "seeds": 4,
-             "sca": True, "bound_options": None, "bound": None}
+_DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "work_limit": WORK_LIMIT, "time_limit": None,
+             "memory_limit": MEMORY_LIMIT, "chain": True, "seeds": 4, "sca": True,
+             "bound_options": None, "bound": None}
 
 
 @dataclass(frozen=True)
@@ -113,24 +130,35 @@ class CandidatePool:
 
 
 class _Budget:
-    """The run's time: the deadline of ``time_limit`` [s] and its shares, and the
-    longest single Ipopt refinement so far (a new one starts only if that still fits)."""
+    """The run's work budget and its optional time cap.
 
-    def __init__(self, limit: float) -> None:
-        self.limit = float(limit)
+    ``work_limit``: work units of the relaxation (the first bound's boxes, the chain's
+    boxes and DP cells); ``time_limit`` [s] or None: the cap, with the longest single
+    Ipopt refinement so far (under a cap, a new one starts only if that still fits)."""
+
+    def __init__(self, work_limit: int, time_limit: float | None) -> None:
+        self.work_limit, self.spent = int(work_limit), 0
+        self.limit = None if time_limit is None else float(time_limit)
         self.t0 = time.perf_counter()
-        self.deadline = self.t0 + self.limit
+        self.deadline = None if time_limit is None else self.t0 + self.limit
         self.longest = 0.0
+        self.timed_out = False   # the cap cut a step of the run
 
-    def now(self) -> float:
-        return time.perf_counter()
+    def work_left(self) -> int:
+        return max(self.work_limit - self.spent, 0)
 
-    def share_end(self, share: float) -> float:
-        return self.t0 + share * self.limit
+    def share_end(self, share: float) -> float | None:
+        """The ``time.perf_counter()`` value at ``share`` of the cap (None: no cap)."""
+        return None if self.deadline is None else self.t0 + share * self.limit
 
     def fits(self, reserve: float = 0.0) -> bool:
-        """Whether one more Ipopt refinement fits before the deadline less ``reserve`` [s]."""
-        return time.perf_counter() + self.longest < self.deadline - reserve
+        """Whether one more Ipopt refinement fits before the cap less ``reserve`` [s]
+        (always, without a cap)."""
+        if self.deadline is None:
+            return True
+        ok = time.perf_counter() + self.longest < self.deadline - reserve
+        self.timed_out |= not ok
+        return ok
 
     def timed(self, fn, *args, **kwargs):
         """``fn(*args, **kwargs)``, its time counted in :attr:`longest`."""
@@ -139,8 +167,12 @@ class _Budget:
         self.longest = max(self.longest, time.perf_counter() - t)
         return out
 
-    def left(self, reserve: float = 0.0) -> float:
-        return self.deadline - time.perf_counter() - reserve
+    def reserve(self) -> float:
+        """The cap's reserve for the chain's last round and the result [s]."""
+        return 0.0 if self.limit is None else CHAIN_RESERVE * self.limit
+
+    def time_left(self) -> float:
+        return math.inf if self.deadline is None else self.deadline - time.perf_counter() - self.reserve()
 
 
 @dataclass
@@ -209,8 +241,14 @@ def _check_options(scenario: Scenario, scheme_trajectory, scheme: str, options: 
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 <= value < 1):
             raise ValueError(f"{name} must be a number in [0, 1), got {value!r}")
     limit = opts["time_limit"]
-    if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not (limit > 0 and math.isfinite(limit)):
-        raise ValueError(f"time_limit must be a finite number of seconds > 0, got {limit!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
+                              or not (limit > 0 and math.isfinite(limit))):
+        raise ValueError(f"time_limit must be a finite number of seconds > 0 or None, got {limit!r}")
+    for name in ("work_limit", "memory_limit"):
+        value = opts[name]
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1 ({'work units' if name == 'work_limit' else 'bytes'}), "
+                             f"got {value!r}")
     if isinstance(opts["seeds"], bool) or not isinstance(opts["seeds"], int) or opts["seeds"] < 0:
         raise ValueError(f"seeds must be an integer >= 0, got {opts['seeds']!r}")
     bound_options = dict(opts["bound_options"] or {})
@@ -220,7 +258,9 @@ def _check_options(scenario: Scenario, scheme_trajectory, scheme: str, options: 
             raise ValueError("bound must be a nlpsec.Bound computed for this scenario (upper_bound(scenario))")
         if given.options.feas_tol != bound_options.get("feas_tol", FEAS_TOL):
             raise ValueError("bound was computed at another feas_tol than bound_options asks for")
-    bound_options.setdefault("time_limit", BOUND_SHARE * limit)
+    bound_options.setdefault("work_limit", int(BOUND_SHARE * opts["work_limit"]))
+    if limit is not None:
+        bound_options.setdefault("time_limit", BOUND_SHARE * limit)
     if opts["chain"]:
         # the chain couples the slots along the whole path and ends below the pivot
         # search's bound wherever that one runs, so with the chain on the first bound
@@ -230,11 +270,16 @@ def _check_options(scenario: Scenario, scheme_trajectory, scheme: str, options: 
 
 
 def _multistart(run: _Run, starts: int, workers, init, callback) -> Solution:
-    """The NLP's multi-start, stopped by the user's callback or at ``SEARCH_SHARE`` of the time."""
+    """The NLP's multi-start, stopped by the user's callback or, under a time cap, at
+    ``SEARCH_SHARE`` of it."""
     search_end = run.budget.share_end(SEARCH_SHARE)
 
     def search_callback(r) -> bool:
-        return bool(callback is not None and callback(r)) or run.budget.now() > search_end
+        if callback is not None and callback(r):
+            return True
+        late = search_end is not None and time.perf_counter() > search_end
+        run.budget.timed_out |= late
+        return late
 
     sol = _nlp(run.scenario, starts=starts, seed=run.seed, workers=workers, init=init, callback=search_callback)
     run.pool.consider(sol.trajectory, sol.power, "nlp multi-start")
@@ -294,7 +339,7 @@ def _chain_lambda(run: _Run, q0: np.ndarray, feas_tol: float) -> float:
     lam = design_lambda(scenario, q0, lam_hi=hi)
     fitted = []
     for P in split_allocations(scenario, q0, lam):
-        if not budget.fits(CHAIN_RESERVE * budget.limit):
+        if not budget.fits(budget.reserve()):
             break
         d = budget.timed(fitted_design, scenario, q0, P, run.seed)
         if d is not None:
@@ -308,29 +353,38 @@ def _chain(run: _Run, workers, feas_tol: float):
     """The chain relaxation while the gap is open and time is left; its best paths seed
     Ipopt. Returns (its λ, its last state) or (None, None) when it does not run."""
     scenario, budget, pool, tol, atol = run.scenario, run.budget, run.pool, run.opts["tol"], run.opts["atol"]
-    if not (run.opts["chain"] and not run.closed() and budget.left() > 0 and math.isfinite(run.ub)):
+    if not (run.opts["chain"] and not run.closed() and budget.time_left() > 0 and budget.work_left() > 0
+            and math.isfinite(run.ub)):
         return None, None
     inc0, q0 = pool.best.aesr, pool.best.trajectory
     lam = _chain_lambda(run, q0, feas_tol) if inc0 > 0 else run.bound.lam
     log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam, run.bound.lam)
     # cells in frames along that trajectory's motion (thin along it, long across), valued
     # to CELL_TOL_SHARE of tol: their looseness adds at most that to the chain's value
+    cap = None if budget.deadline is None else budget.deadline - budget.reserve()
+    max_cells = max(int(run.opts["memory_limit"]) // BYTES_PER_CELL, 1)
+    spent0 = budget.spent
     chain = ChainRelaxation(scenario, lam, feas_tol=run.bound.options.feas_tol,
                             cell_rtol=max(CELL_TOL_SHARE * tol, 1e-6),
-                            deadline=budget.deadline - CHAIN_RESERVE * budget.limit, along=q0 if inc0 > 0 else None,
+                            deadline=cap, along=q0 if inc0 > 0 else None,
                             threads=2 if workers != 1 and default_workers() >= 2 else 1)
+    budget.spent = spent0 + chain.work
     seeded, state = None, None   # the chain path last given to Ipopt
     while not run.closed():
         inc = max(pool.value, 0.0)
         target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
-        # a reserve for the round that ends after the limit (its chain DP) and the result
-        left = budget.left(CHAIN_RESERVE * budget.limit)
-        if left <= 0:
+        left = budget.work_left()
+        if left <= 0 or budget.time_left() <= 0:
+            budget.timed_out |= budget.time_left() <= 0 < left
             break
-        # in slices, so that the chain's best path seeds Ipopt while time is left
+        # in slices, so that the chain's best path seeds Ipopt while work is left
         rounds = chain.rounds
-        state = chain.refine(inc, target=target, useful_below=run.ub, horizon=left,
-                             time_limit=min(left, max(CHAIN_SLICE * budget.limit, 6.0 * chain.last_dp)))
+        state = chain.refine(inc, target=target, useful_below=run.ub, horizon=left, max_cells=max_cells,
+                             work_limit=min(left, max(int(CHAIN_SLICE * budget.work_limit),
+                                                      6 * DP_WEIGHT * chain.cells.shape[0])),
+                             deadline=cap)
+        budget.spent = spent0 + chain.work
+        budget.timed_out |= state.reason == "time"
         run.ub = min(run.ub, state.value)
         log.info("global: chain bound %.6f, incumbent %.6f, cells %d (%s)", run.ub, inc, state.cells, state.reason)
         path = state.path
@@ -342,7 +396,7 @@ def _chain(run: _Run, workers, feas_tol: float):
                 q = feasible_blend(scenario, path, pool.best.trajectory)
             if q is not None:
                 run.refine_from(q, budget_power(scenario, q), "chain path")
-        if state.reason != "time" or chain.rounds == rounds:
+        if state.reason != "work" or chain.rounds == rounds:
             break   # the chain is done (or not even one round fits): the bound so far stands
     return lam, state
 
@@ -378,13 +432,18 @@ def solve(
     **options
         ``tol`` (relative, default 1e-3) and ``atol`` (bits/channel use, default 1e-5):
         the run stops with status ``optimal`` once upper_bound - aesr <=
-        max(tol * upper_bound, atol). ``time_limit`` [s] (default 60) covers the whole
-        run: the first bound gets up to half of it (``BOUND_SHARE``; a looser but valid
-        bound when it is cut), the multi-start stops taking new starts at
-        ``SEARCH_SHARE`` of it, and the SCA, the seeded starts, the NLP solves that
-        choose the chain's λ and the chain relaxation run while it lasts (an Ipopt solve
-        starts only if the longest one so far still fits, those for λ only if it also
-        leaves the chain's reserve); then the status is ``time_limit``. ``chain``
+        max(tol * upper_bound, atol). ``work_limit`` (default :data:`WORK_LIMIT`) work
+        units of the relaxation (module docstring): the first bound gets up to half of it
+        (``BOUND_SHARE``; a looser but valid bound when it is cut), the chain relaxation
+        the rest; every start of the multi-start, the SCA, the seeded starts and the NLP
+        solves that choose the chain's λ always run; when the work is spent the status is
+        ``max_iter``, the same on every machine. ``memory_limit`` [bytes] (default
+        :data:`MEMORY_LIMIT`): the chain's cells at most (then too ``max_iter``).
+        ``time_limit`` [s] (default None: no cap) caps the whole run: the first bound
+        gets up to half of it, the multi-start takes no new start after ``SEARCH_SHARE``
+        of it, an Ipopt refinement starts only if the longest one so far still fits, and
+        the chain stops at it; where the cap ends the run first, the status is
+        ``time_limit`` and the result depends on the machine's speed. ``chain``
         (default True) turns the chain relaxation on; ``sca`` (default True) adds the
         paper's Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal
         search; ``seeds`` (default 4): how many of the relaxation's best slots seed a
@@ -401,10 +460,13 @@ def solve(
         ``upper_bound`` and ``certified_gap`` set.
     """
     opts = _check_options(scenario, scheme_trajectory, scheme, options, starts)
+    check_run_arguments(seed, workers, callback)
     user = check_init(scenario, init)
-    budget = _Budget(opts["time_limit"])
+    budget = _Budget(opts["work_limit"], opts["time_limit"])
     bound = opts["bound"] if opts["bound"] is not None else upper_bound(scenario, **opts["bound_options"])
     log.info("global: first bound %.6f (%s) in %.2f s", bound.value, bound.status, bound.wall_time)
+    budget.spent = bound.boxes
+    budget.timed_out |= bound.status == "time_limit"
     # candidates are checked at the bound's own tolerance, so the bound covers each of them
     feas_tol = min(float(opts["bound_options"].get("feas_tol", FEAS_TOL)), FEAS_TOL)
     run = _Run(scenario, opts, seed, budget, CandidatePool(scenario, feas_tol), bound, bound.value)
@@ -419,10 +481,12 @@ def solve(
 
 def _stopped_by(run: _Run, state) -> str:
     """Why an uncertified run ended (:data:`nlpsec.certificate.STOPPED_BY`)."""
+    if run.budget.timed_out:
+        return "time_limit"
     if not run.opts["chain"]:
         return "no_chain"
-    if state is None or state.reason == "time":
-        return "time_limit"
+    if state is None or state.reason == "work" or run.budget.work_left() == 0:
+        return "work_limit"
     return "memory_limit" if state.reason == "cell budget" else "chain_done"
 
 
@@ -435,7 +499,8 @@ def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: flo
     boxes = bound.boxes + (state.boxes if state is not None else 0)
     common = dict(first_bound=bound.value, first_bound_status=bound.status, lam=bound.lam, chain_lam=chain_lam,
                   chain_rounds=state.rounds if state else 0, chain_cells=state.cells if state else 0,
-                  boxes=int(boxes), candidates=len(run.pool.items), best_from=best.how, tol=tol, atol=atol)
+                  boxes=int(boxes), work=int(run.budget.spent), candidates=len(run.pool.items), best_from=best.how,
+                  tol=tol, atol=atol)
     chain_note = f", chain {state.rounds} rounds" if state else ""
     if math.isfinite(ub) and ub < value - atol:
         # a certified bound below a design it covers: a bug of ours, never a 0 % gap
@@ -445,8 +510,8 @@ def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: flo
                    "(a bug: please report)")
     elif math.isfinite(ub):
         gap = 0.0 if ub <= atol else max((ub - value) / ub, 0.0)
-        certified = ub - value <= max(tol * ub, atol)
-        status = "optimal" if certified else "time_limit"
+        certified = bool(ub - value <= max(tol * ub, atol))
+        status = "optimal" if certified else ("time_limit" if run.budget.timed_out else "max_iter")
         stopped = "tol" if certified else _stopped_by(run, state)
         cert = Certificate(upper_bound=float(ub), gap=float(gap), certified=certified, stopped_by=stopped, **common)
         message = f"best design from {best.how}; bound {ub:.6g} ({bound.status}{chain_note})"

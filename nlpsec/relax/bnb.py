@@ -49,15 +49,16 @@ class BnBResult:
 def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
                      max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = SPLITS_Q,
                      deadline: float | None = None, max_per_group: int | None = None,
-                     split_by_first: bool = False) -> BnBResult:
+                     split_by_first: bool = False, box_budget: int | None = None) -> BnBResult:
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP for
     each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1, by0, by1, rho)
     arrays, group g also requires q within rho[g] of the box [bx0, bx1] x [by0, by1].
 
     Each group stops when its open boxes' bounds are within ``atol + rtol * |best value
     found|`` of that value. ``max_boxes`` (open boxes at once) and ``max_rounds``
-    (bisection rounds) stop the whole search, ``deadline`` (a ``time.perf_counter()``
-    value) too; ``max_per_group`` stops it for each group that has kept that many boxes
+    (bisection rounds) stop the whole search, and so do ``box_budget`` (boxes examined:
+    a limit that is the same on every machine) and ``deadline`` (a ``time.perf_counter()``
+    value: a cap whose result depends on the machine's speed); ``max_per_group`` stops it for each group that has kept that many boxes
     open over its rounds (they count at their bounds), so that one hard group cannot
     spend the others' share (a chain cell shrunk to a sliver where no feasible point is
     found could cost without end). ``split_by_first``: boxes are bisected by the
@@ -111,7 +112,8 @@ def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
                 boxes, ub = boxes[~over], ub[~over]
         if len(boxes) == 0:
             break
-        if 2 * len(boxes) > max_boxes or (deadline is not None and time.perf_counter() > deadline):
+        if (2 * len(boxes) > max_boxes or (box_budget is not None and examined >= box_budget)
+                or (deadline is not None and time.perf_counter() > deadline)):
             closed = False
             np.maximum.at(upper, boxes.group, ub)
             boxes = boxes[:0]

@@ -56,6 +56,7 @@ class BoundOptions:
     feas_tol: float = FEAS_TOL
     pivot_evals: int = 384
     time_limit: float | None = None
+    work_limit: int | None = None
 
     @property
     def coarse_rtol(self) -> float:
@@ -82,6 +83,9 @@ class BoundOptions:
         t = self.time_limit
         if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not t > 0):
             raise ValueError(f"time_limit must be a number of seconds > 0 or None, got {t!r}")
+        w = self.work_limit
+        if w is not None and (isinstance(w, bool) or not isinstance(w, (int, np.integer)) or w < 1):
+            raise ValueError(f"work_limit must be an integer number of boxes >= 1 or None, got {w!r}")
 
 
 @dataclass(frozen=True)
@@ -144,7 +148,7 @@ class Bound:
         out = dict(rtol=o.rtol, atol=o.atol, lam_iters=o.lam_iters, max_boxes=o.max_boxes,
                    max_rounds=o.max_rounds, feas_tol=o.feas_tol, lam_given=o.lam, coarse_rtol=o.coarse_rtol,
                    lam_tried=list(self.lam_tried), pivot_evals=o.pivot_evals, pivot_rtol=o.pivot_rtol,
-                   dual_value=self.dual_value, time_limit=o.time_limit)
+                   dual_value=self.dual_value, time_limit=o.time_limit, work_limit=o.work_limit)
         if self.zero_certificate:
             out["zero_certificate"] = True
         if self.pivot is not None:
@@ -174,6 +178,7 @@ def upper_bound(
     feas_tol: float = FEAS_TOL,
     pivot_evals: int = 384,
     time_limit: float | None = None,
+    work_limit: int | None = None,
 ) -> Bound:
     """A certified upper bound on the optimal AESR of problem (7) [bits/channel use].
 
@@ -202,7 +207,11 @@ def upper_bound(
     time_limit : float, optional
         Wall-clock limit [s]. When it is spent, the λ search and the pivot search stop
         and each branch and bound counts its open boxes at their box bounds: the value
-        is still a valid (looser) bound, with status ``time_limit``.
+        is still a valid (looser) bound, with status ``time_limit``. Where it binds, the
+        result depends on the machine's speed at that moment.
+    work_limit : int, optional
+        Boxes all branch and bounds may examine together: the same cut as
+        ``time_limit``'s (status ``max_iter``), the same on every machine.
 
     Returns
     -------
@@ -213,7 +222,8 @@ def upper_bound(
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario must be a nlpsec.Scenario, got {type(scenario).__name__}")
     opts = BoundOptions(rtol=rtol, atol=atol, lam=lam, lam_iters=lam_iters, max_boxes=max_boxes,
-                        max_rounds=max_rounds, feas_tol=feas_tol, pivot_evals=pivot_evals, time_limit=time_limit)
+                        max_rounds=max_rounds, feas_tol=feas_tol, pivot_evals=pivot_evals, time_limit=time_limit,
+                        work_limit=work_limit)
     opts.check()
     t0 = time.perf_counter()
     s = Slots.of(scenario, feas_tol)
@@ -231,15 +241,17 @@ def upper_bound(
         return deadline is not None and time.perf_counter() > deadline
 
     limits = dict(atol=atol, max_boxes=max_boxes, max_rounds=max_rounds, deadline=deadline)
-    evals = _lambda_search(s, opts, limits, out_of_time)
+    work = _Work(work_limit)
+    evals = _lambda_search(s, opts, limits, lambda: out_of_time() or work.spent(), work)
     finite = [k for k in evals if math.isfinite(evals[k][0])] or list(evals)
     best_lam, best_tol = min(finite, key=lambda k: evals[k][0])
     value, bb = evals[best_lam, best_tol]
-    boxes = sum(e[1].boxes for e in evals.values())
+    boxes = work.boxes
     closed = bb.closed
     common = dict(options=opts, dual_value=float(value), lam_tried=tuple(sorted({k[0] for k in evals})),
                   scenario=scenario)
-    if 0.0 < value <= ZERO_TRY and not out_of_time() and rate_never_positive(s, deadline=deadline):
+    if (0.0 < value <= ZERO_TRY and not out_of_time() and not work.spent()
+            and rate_never_positive(s, deadline=deadline)):
         # the bound is its rounding margins only: certify that no reachable point has a
         # positive rate at any power, and the bound is exactly 0
         n = scenario.N
@@ -248,16 +260,18 @@ def upper_bound(
             boxes=int(boxes), wall_time=time.perf_counter() - t0, zero_certificate=True,
             message="no reachable point has a positive rate at any power: every design has AESR 0", **common,
         )
-    pivot = pivot_slot(s, bb) if pivot_evals and math.isfinite(value) and not out_of_time() else None
+    stopped = out_of_time() or work.spent()
+    pivot = pivot_slot(s, bb) if pivot_evals and math.isfinite(value) and not stopped else None
     pv = None
     if pivot is not None:
         pv = pivot_search(s, best_lam, pivot, scenario.eps_bob, pivot_evals, bb.upper,
-                          PIVOT_WINDOW, rtol=opts.pivot_rtol, **limits)
-        closed = closed and not (out_of_time() and pv.evaluated < pivot_evals)
-        boxes += pv.boxes
+                          PIVOT_WINDOW, rtol=opts.pivot_rtol, box_budget=work.left(), **limits)
+        work.add(pv.boxes)
+        closed = closed and not ((out_of_time() or work.spent()) and pv.evaluated < pivot_evals)
+        boxes = work.boxes
         closed = closed and pv.closed
         value = min(value, pv.value)
-    status, message = _status(value, out_of_time(), closed, time_limit, len(evals), pv)
+    status, message = _status(value, out_of_time(), work.spent() and not closed, closed, opts, len(evals), pv)
     return Bound(
         value=float(value) if math.isfinite(value) else math.inf, status=status, lam=float(best_lam),
         slot_values=bb.upper, slot_lower=bb.lower, boxes=int(boxes), wall_time=time.perf_counter() - t0,
@@ -265,16 +279,33 @@ def upper_bound(
     )
 
 
-def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, out_of_time) -> dict:
+class _Work:
+    """Boxes examined so far, against an optional limit."""
+
+    def __init__(self, limit: int | None) -> None:
+        self.limit, self.boxes = limit, 0
+
+    def add(self, boxes: int) -> None:
+        self.boxes += int(boxes)
+
+    def spent(self) -> bool:
+        return self.limit is not None and self.boxes >= self.limit
+
+    def left(self) -> int | None:
+        return None if self.limit is None else max(self.limit - self.boxes, 0)
+
+
+def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, stop, work: _Work) -> dict:
     """{(λ, rtol): (dual value, BnBResult)} of every multiplier certified: the bisection
-    of step 2 at the coarse tolerance (unless ``opts.lam`` is given), then the chosen λ
-    at ``opts.rtol``."""
+    of step 2 at the coarse tolerance (unless ``opts.lam`` is given, or ``stop()`` says
+    the time or the work is spent), then the chosen λ at ``opts.rtol``."""
     evals: dict[tuple[float, float], tuple[float, BnBResult]] = {}
     coarse = opts.coarse_rtol
 
     def certify(l: float, tol: float):
         if (l, tol) not in evals:
-            bb = slot_duals(s, l, rtol=tol, **limits)
+            bb = slot_duals(s, l, rtol=tol, box_budget=work.left(), **limits)
+            work.add(bb.boxes)
             evals[l, tol] = (dual_value(s, l, bb.upper, s.scenario.eps_bob), bb)
         return evals[l, tol]
 
@@ -284,7 +315,7 @@ def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, out_of_time) -> d
         # with P_n(λ) the power of each slot's best point; each step is a valid bound
         a, b = 0.0, lambda_ceiling(s)
         for _ in range(opts.lam_iters):
-            if out_of_time():
+            if stop():
                 break   # every λ tried is a valid bound: stopping early costs tightness only
             mid = 0.5 * (a + b)
             arg_p = certify(mid, coarse)[1].arg_p
@@ -300,13 +331,15 @@ def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, out_of_time) -> d
     return evals
 
 
-def _status(value: float, out_of_time: bool, closed: bool, time_limit, n_lam: int,
+def _status(value: float, out_of_time: bool, out_of_work: bool, closed: bool, opts: BoundOptions, n_lam: int,
             pv: PivotResult | None) -> tuple[str, str]:
     """The bound's status and message."""
     if not math.isfinite(value):
         return "solver_error", "a non-finite bound appeared"
     if out_of_time:
-        return "time_limit", f"the time limit of {time_limit:g} s was spent; the bound is valid but looser"
+        return "time_limit", f"the time limit of {opts.time_limit:g} s was spent; the bound is valid but looser"
+    if out_of_work:
+        return "max_iter", f"the work limit of {opts.work_limit} boxes was spent; the bound is valid but looser"
     if not closed:
         return "max_iter", "a branch and bound hit max_boxes or max_rounds; the bound is valid but looser"
     return "optimal", f"{n_lam} multipliers tried" + (

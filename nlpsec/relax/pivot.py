@@ -101,14 +101,15 @@ def row_value(s: Slots, lam: float, row: np.ndarray, eps_bob: float) -> float:
 
 
 def pivot_search(s: Slots, lam: float, m: int, eps_bob: float, budget: int,
-                  plain: np.ndarray, window: int, **limits) -> PivotResult:
+                 plain: np.ndarray, window: int, box_budget: int | None = None, **limits) -> PivotResult:
     """Branch on where slot m is: a tighter bound than step 1 for short flights.
 
     The cells partition S_m's bounding box; for a cell C, every feasible trajectory with
     q_m ∈ C has |q_n - q_m| <= |n - m| v_max dt, so q_n lies within that distance of C.
     Adding that set to every slot's S_n gives a valid bound for the trajectories through
     C, and the largest over the cells bounds them all. Best first: the cell with the
-    largest bound is split in four, ``budget`` cells evaluated in all. Cells that miss
+    largest bound is split in four, ``budget`` cells evaluated in all, or fewer when the
+    cells' branch and bounds have examined ``box_budget`` boxes. Cells that miss
     S_m (or make a slot's set empty) hold no trajectory and are dropped.
     """
     x_lo, x_hi, y_lo, y_hi = (float(a[m]) for a in s.bounding_box())
@@ -124,7 +125,8 @@ def pivot_search(s: Slots, lam: float, m: int, eps_bob: float, budget: int,
         batch = batch[~misses_discs(s, slot_m, *batch.T)]
         if batch.size == 0:
             return
-        values, b, c = pivot_values(s, lam, m, batch, eps_bob, plain, window, **limits)
+        left = None if box_budget is None else max(box_budget - boxes, 0)
+        values, b, c = pivot_values(s, lam, m, batch, eps_bob, plain, window, box_budget=left, **limits)
         boxes += b
         closed = closed and c
         evaluated += batch.shape[0]
@@ -134,7 +136,8 @@ def pivot_search(s: Slots, lam: float, m: int, eps_bob: float, budget: int,
 
     add(cells)
     deadline = limits.get("deadline")
-    while leaves and evaluated < budget and not (deadline is not None and time.perf_counter() > deadline):
+    while (leaves and evaluated < budget and not (box_budget is not None and boxes >= box_budget)
+           and not (deadline is not None and time.perf_counter() > deadline)):
         # the PIVOT_BATCH largest leaves at once: one branch and bound for all their
         # children (a call has a fixed cost of its rounds, whatever its size)
         kids = []

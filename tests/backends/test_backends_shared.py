@@ -1,7 +1,9 @@
 """Behaviour every backend shares through nlpsec.multistart: the init is never lost, a
 single start is recorded, the best feasible point is chosen by one rule, a Solution
 round-trips through JSON, returned powers are >= 0 exactly, and a callback can stop
-the run. Each test runs against every multi-start backend in BACKENDS."""
+the run. Each test runs against every multi-start backend in BACKENDS, and against
+"global" where its own contract is the same (it wraps them: the rest of its guarantees
+are in tests/backends/test_global.py)."""
 
 import copy
 import dataclasses
@@ -9,20 +11,20 @@ import functools
 
 import numpy as np
 import pytest
+from conftest import assert_valid_solution, solved
 
 import nlpsec
-from nlpsec import BACKENDS, Scenario, Solution, StartResult, solve
-from nlpsec import multistart
+from nlpsec import BACKENDS, Scenario, Solution, StartResult, multistart, solve
 from nlpsec.backends import get_backend
 from nlpsec.starts import initial_guess
 
-from conftest import assert_valid_solution, solved
-
-# The multi-start backends; "global" wraps them (its own guarantees: tests/backends/test_global.py).
+# The multi-start backends; "global" wraps them.
 MULTISTART = [b for b in BACKENDS if b != "global"]
+EVERY = list(BACKENDS)
 
 # Small runs: the behaviour, not the optimum, is under test.
-FAST = {"nlp": {"polish": 0}, "sca": {"sca_max_iter": 30}}
+FAST = {"nlp": {"polish": 0}, "sca": {"sca_max_iter": 30},
+        "global": {"work_limit": 200_000, "sca": False, "seeds": 0}}
 
 # Issue 10 (a): both backends found AESR 0 here, yet flying to the reachable point
 # nearest Bob (0-based slot 41) and sending P_max there alone is feasible with 0.000715.
@@ -48,13 +50,14 @@ def _assert_power_nonnegative(sol):
     assert np.all(sol.power >= 0.0), sol.power.min()
 
 
-@pytest.mark.parametrize("backend", MULTISTART)
+@pytest.mark.parametrize("backend", EVERY)
 def test_issue10_single_slot_init_is_never_lost(backend):
     q, P = _single_slot_design(FAR_BOB)
     assert nlpsec.check_feasible(FAR_BOB, q, P).ok
     value = nlpsec.aesr(FAR_BOB, q, P)
     assert value == pytest.approx(0.000715, abs=1e-6)
-    sol = solve(FAR_BOB, backend=backend, init=(q, P), starts=1, workers=1)
+    sol = solve(FAR_BOB, backend=backend, init=(q, P), starts=1, workers=1,
+                **(FAST["global"] if backend == "global" else {}))
     assert_valid_solution(sol)
     _assert_power_nonnegative(sol)
     assert sol.aesr >= value
@@ -185,7 +188,7 @@ def test_all_starts_failing_without_a_point_is_a_status(paper42, monkeypatch):
 
 
 # ---- results: immutable, JSON, P >= 0 ------------------------------------------------------
-@pytest.mark.parametrize("backend", MULTISTART)
+@pytest.mark.parametrize("backend", EVERY)
 @pytest.mark.parametrize("L", [400.0, float("inf")])
 def test_json_round_trip(backend, L, paper42):
     s = paper42.replace(L=L)
@@ -196,7 +199,10 @@ def test_json_round_trip(backend, L, paper42):
     np.testing.assert_array_equal(back.rates, sol.rates)
     assert back.aesr == sol.aesr and back.scenario == sol.scenario
     assert (back.status, back.backend, back.scheme, back.stats) == (sol.status, sol.backend, sol.scheme, sol.stats)
-    assert back.starts == sol.starts and back.upper_bound is None and back.certified_gap is None
+    assert back.starts == sol.starts
+    assert (back.upper_bound, back.certified_gap, back.certificate) == (sol.upper_bound, sol.certified_gap,
+                                                                        sol.certificate)
+    assert (sol.certificate is not None) == (backend == "global")
     assert_valid_solution(back)
     _assert_power_nonnegative(sol)
 
@@ -220,7 +226,7 @@ def test_solution_is_frozen_and_complete(backend, paper42):
 
 
 # ---- callback --------------------------------------------------------------------------------
-@pytest.mark.parametrize("backend", MULTISTART)
+@pytest.mark.parametrize("backend", EVERY)
 def test_callback_sees_every_start(backend, paper42):
     seen = []
     sol = solve(paper42, backend=backend, starts=3, workers=1, callback=seen.append, **FAST[backend])
@@ -260,12 +266,15 @@ def test_ipopt_options_reach_ipopt(paper42):
         solve(paper42, ipopt=5)
 
 
-@pytest.mark.parametrize("backend", MULTISTART)
+@pytest.mark.parametrize("backend", EVERY)
 @pytest.mark.parametrize("name, value", [("seed", -1), ("seed", 1.5), ("workers", 0), ("workers", True),
                                          ("callback", 3)])
 def test_shared_arguments_are_checked_before_any_solve(backend, name, value, paper42, monkeypatch):
     module = get_backend(backend)
-    monkeypatch.setattr(module, "run_start", lambda *a: pytest.fail("a solver ran"))
+    if backend == "global":
+        monkeypatch.setattr(module, "upper_bound", lambda *a, **k: pytest.fail("a bound ran"))
+    else:
+        monkeypatch.setattr(module, "run_start", lambda *a: pytest.fail("a solver ran"))
     with pytest.raises(ValueError, match=f"^{name} must be"):
         solve(paper42, backend=backend, **{name: value})
 

@@ -15,19 +15,30 @@ from nlpsec.primal import via_point_design
 
 
 def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajectories():
-    # the wiring of chain.design_lambda and the fitted trajectories into solve: at the
-    # paper's T = 25 s, L = 400 the chain's λ comes out near 1.05 (the design's alone:
-    # 1.107; the first bound's: 2.59) (a generous limit: the fitted solves must fit in it)
+    # the wiring of design_lambda and the fitted trajectories into solve: at the paper's
+    # T = 25 s, L = 400 the chain's λ comes out near 1.05 (the design's alone: 1.107; the
+    # first bound's: 2.59); a small work budget, so the chain itself runs a few rounds only
     s = Scenario.paper(T=25.0, L=400.0)
-    sol = solve(s, backend="global", tol=1e-2, time_limit=30.0, workers=1)
+    sol = solve(s, backend="global", tol=1e-2, work_limit=3_000_000, workers=1)
     assert_valid_solution(sol)
-    assert sol.status in ("optimal", "time_limit") and sol.upper_bound >= sol.aesr
+    assert sol.status == "max_iter" and sol.certificate.stopped_by == "work_limit"
+    assert sol.upper_bound >= sol.aesr and sol.certificate.work >= 3_000_000
     assert 1.0 < sol.certificate.chain_lam < 1.08 and sol.certificate.lam > 2.0
 
 
-# 43 s at this limit on a quiet 2-core machine (session 15); at time_limit=60 the same
-# solve certified in 10 of 11 runs (35-55 s) and once stopped at 1.026 %, and took 53 s
-# with another job on the second core (session 14): the limit leaves room for that
+def test_the_same_call_gives_the_same_certificate_bit_for_bit():
+    # a work budget, not the clock, ends the run: the same design, bound and status
+    # whether the NLP's starts run in this process or on a pool and whether the chain
+    # uses one thread or two
+    s = Scenario.paper(T=25.0, L=400.0)
+    one = solve(s, backend="global", work_limit=2_000_000, workers=1, starts=4)
+    two = solve(s, backend="global", work_limit=2_000_000, workers=2, starts=4)
+    assert one.status == two.status == "max_iter"
+    assert one.upper_bound == two.upper_bound and one.aesr == two.aesr
+    assert np.array_equal(one.trajectory, two.trajectory) and np.array_equal(one.power, two.power)
+    assert one.certificate == two.certificate
+
+
 @pytest.mark.slow
 def test_paper_short_flight_is_certified_within_one_percent():
     # the paper's T = 25 s, L = 400: at the design's own λ (1.107) the trajectory fitted to
@@ -35,7 +46,7 @@ def test_paper_short_flight_is_certified_within_one_percent():
     # the chain could not certify 1 % there (it stopped at 1.12 %); at the λ chosen over
     # both trajectories it can
     s = Scenario.paper(T=25.0, L=400.0)
-    sol = solve(s, backend="global", tol=1e-2, time_limit=120.0)
+    sol = solve(s, backend="global", tol=1e-2)
     assert_valid_solution(sol)
     assert sol.status == "optimal" and sol.certified_gap <= 1e-2
     assert sol.aesr >= 0.1729 and sol.certificate.chain_lam < 1.1
@@ -59,16 +70,16 @@ def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design(shar
     assert check_feasible(s, q, P).ok
     v = aesr(s, q, P)
     assert v > 5e-4
-    sol = solve(s, backend="global", workers=1, starts=4, init=(q, P), time_limit=5.0)
+    sol = solve(s, backend="global", workers=1, starts=4, init=(q, P), work_limit=2_000_000)
     assert_valid_solution(sol)
     assert sol.aesr >= v
     assert sol.upper_bound >= sol.aesr
-    assert sol.status in ("optimal", "time_limit")
+    assert sol.status in ("optimal", "max_iter")
 
 
 def test_global_on_the_turning_geometry_keeps_the_nlp_value_and_a_valid_bound(shared_bounds):
     s = Scenario.paper(**TURN67)
-    sol = solve(s, backend="global", workers=1, starts=32, time_limit=10.0, chain=False)
+    sol = solve(s, backend="global", workers=1, starts=32, chain=False)
     assert_valid_solution(sol)
     assert sol.aesr >= 0.408424 * (1 - 1e-6)      # the NLP's best with 32 and 256 starts
     assert sol.aesr <= sol.upper_bound <= 0.4370216   # never looser than the first bound
@@ -84,6 +95,8 @@ def test_global_zero_geometry_is_optimal_with_aesr_zero(shared_bounds):
 @pytest.mark.parametrize("options, match", [
     ({"tol": -1.0}, "tol must be"), ({"atol": 2.0}, "atol must be"),
     ({"time_limit": 0.0}, "time_limit must be"), ({"seeds": -1}, "seeds must be"),
+    ({"work_limit": 0}, "work_limit must be"), ({"work_limit": 1.5}, "work_limit must be"),
+    ({"memory_limit": -1}, "memory_limit must be"),
     ({"bogus": 1}, "unknown options"),
 ])
 def test_global_bad_options_name_the_field(options, match):
@@ -110,15 +123,23 @@ def test_global_reports_a_failed_bound_as_a_status_not_a_number():
     assert sol.aesr > 1.16            # the primal search still ran: not the zero-power design
 
 
-def test_global_within_a_short_limit_returns_a_covered_design(paper42):
+def test_global_within_a_time_cap_returns_a_covered_design_and_says_the_clock_ended_it(paper42):
     # the pivot search asked for (off by default with the chain on): the first bound gets
-    # half of the 3 s, is cut, and says so
-    sol = solve(paper42, backend="global", time_limit=3.0, bound_options={"pivot_evals": 384})
+    # half of a 10 ms cap, is cut, and says so; no machine certifies T = 42 s in 10 ms
+    sol = solve(paper42, backend="global", time_limit=0.01, starts=2, bound_options={"pivot_evals": 384})
     assert_valid_solution(sol)
-    assert sol.status == "time_limit"       # 0.1 % at T = 42 s is not certified in 3 s
+    assert sol.status == "time_limit" and sol.certificate.stopped_by == "time_limit"
     assert sol.upper_bound >= sol.aesr > 0.0
     assert sol.certified_gap == pytest.approx((sol.upper_bound - sol.aesr) / sol.upper_bound)
     assert sol.certificate.first_bound_status == "time_limit"
+
+
+def test_a_spent_work_budget_is_max_iter_with_a_valid_bound(paper42):
+    sol = solve(paper42, backend="global", work_limit=1000, starts=2, sca=False, seeds=0)
+    assert_valid_solution(sol)
+    assert sol.status == "max_iter" and sol.certificate.stopped_by == "work_limit"
+    assert sol.certificate.first_bound_status == "max_iter"
+    assert sol.upper_bound >= sol.aesr > 0.0
 
 
 def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):
@@ -131,21 +152,23 @@ def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):
 
     monkeypatch.setattr(globalopt, "upper_bound", spy)
     s = Scenario.paper(T=25.0)        # a short route: the bound and the search are quick
-    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False)
-    assert seen["time_limit"] == pytest.approx(4.0)
+    solve(s, backend="global", work_limit=10_000_000, starts=2, sca=False, chain=False)
+    assert seen["work_limit"] == 5_000_000 and "time_limit" not in seen   # no cap: no clock
     assert "pivot_evals" not in seen                 # the chain off: the pivot search on
-    solve(s, backend="global", time_limit=2.0, starts=2, sca=False)
+    seen.clear()
+    solve(s, backend="global", work_limit=10_000, starts=2, sca=False, time_limit=600.0)
     assert seen["pivot_evals"] == 0                  # the chain on: its bound supersedes it
-    solve(s, backend="global", time_limit=8.0, starts=2, sca=False, chain=False,
-          bound_options={"time_limit": 1.0})
-    assert seen["time_limit"] == 1.0
+    assert seen["time_limit"] == pytest.approx(300.0)
+    solve(s, backend="global", work_limit=10_000, starts=2, sca=False, chain=False,
+          bound_options={"work_limit": 2000})
+    assert seen["work_limit"] == 2000
 
 
 def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(monkeypatch):
     s = Scenario.paper(T=25.0)
     b = upper_bound(s, pivot_evals=0)
     monkeypatch.setattr(globalopt, "upper_bound", lambda *a, **k: pytest.fail("the bound was recomputed"))
-    sol = solve(s, backend="global", bound=b, time_limit=5.0, starts=2, sca=False, chain=False)
+    sol = solve(s, backend="global", bound=b, starts=2, sca=False, chain=False)
     assert_valid_solution(sol)
     assert sol.certificate.first_bound == b.value and sol.upper_bound <= b.value
     with pytest.raises(ValueError, match="bound must be a nlpsec.Bound computed for this scenario"):

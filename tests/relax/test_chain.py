@@ -23,15 +23,15 @@ from nlpsec.relax.slots import REL, Slots
 
 def test_stall_rule():
     # too few rounds, or already below the goal, or an infinite bound: never stalled
-    assert not stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, time_left=100.0)
-    assert not stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, time_left=100.0)
-    assert not stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, time_left=100.0)
+    assert not stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, left=100.0)
+    assert not stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, left=100.0)
+    assert not stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, left=100.0)
     # no progress over the last half: stalled
-    assert stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, time_left=100.0)
-    # 0.1 per second from 1.5 to 1.0 needs 5 s: stalled with 4 s left, not with 6 s
+    assert stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, left=100.0)
+    # 0.1 per unit from 1.5 to 1.0 needs 5 units: stalled with 4 left, not with 6
     hist = [(1.0, 1.7), (2.0, 1.6), (3.0, 1.5)]
-    assert stalled(hist, goal=1.0, time_left=4.0)
-    assert not stalled(hist, goal=1.0, time_left=6.0)
+    assert stalled(hist, goal=1.0, left=4.0)
+    assert not stalled(hist, goal=1.0, left=6.0)
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -155,11 +155,10 @@ def test_the_tree_search_matches_brute_force_on_clustered_boxes_with_floors(seed
 def test_a_chain_built_past_its_deadline_is_quick_and_valid():
     import time
 
-
     s = Scenario.paper(T=25.0)
     b = upper_bound(s, pivot_evals=0)
     c = ChainRelaxation(s, b.lam, deadline=time.perf_counter())   # every cell cut at once
-    st = c.refine(0.0, target=0.0, time_limit=0.01)
+    st = c.refine(0.0, target=0.0, work_limit=1)
     best = max(aesr(s, q, p) for q, p in random_designs(s, np.random.default_rng(5), 20))
     assert best > 0 and st.value >= best
 
@@ -213,7 +212,7 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
     b = upper_bound(s, pivot_evals=0)
     c = ChainRelaxation(s, b.lam, along=along)
     assert c.frames.rotated
-    st = c.refine(0.0, target=0.0, time_limit=3.0)   # no pruning: every cell stays
+    st = c.refine(0.0, target=0.0, work_limit=2_500_000)   # no pruning: every cell stays
     # every point of every design lies in a cell of its slot (in that slot's frame), or,
     # in a skippable slot, where no power earns more than IDLE_VALUE (a zero cell, dropped)
     grid = np.linspace(0.0, s.p_max, 401)
@@ -253,16 +252,16 @@ def test_cells_pruned_at_the_target_keep_the_bound_above_designs_below_it(design
     s, sol = design42
     lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s, 1e-6)))
     c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=1e-3, threads=threads)
-    st = c.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, time_limit=60.0)
+    st = c.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, work_limit=200_000_000)
     assert st.reason == "target" and c.pruned > 0
     assert sol.aesr <= st.value <= 1.003 * sol.aesr
     # refined on (target 0: until no cell is left), the bound stays above the design:
     # once its cells are pruned it rests on the largest chain pruned
-    again = c.refine(0.95 * sol.aesr, target=0.0, time_limit=5.0)
+    again = c.refine(0.95 * sol.aesr, target=0.0, work_limit=4_000_000)
     assert again.value >= sol.aesr
     if threads == 2:
         one = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=1e-3, threads=1)
-        assert one.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, time_limit=60.0).value == st.value
+        assert one.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, work_limit=200_000_000).value == st.value
 
 
 @pytest.mark.parametrize("value", [0, -1, 1.5, True])
@@ -288,7 +287,7 @@ def test_a_forked_child_runs_a_threaded_chain(monkeypatch):
     lam = upper_bound(s, pivot_evals=0).lam
 
     def run():
-        return ChainRelaxation(s, lam, threads=2).refine(0.0, target=0.0, time_limit=1.0).rounds
+        return ChainRelaxation(s, lam, threads=2).refine(0.0, target=0.0, work_limit=800_000).rounds
 
     assert run() >= 1 and threads._EXECUTOR is not None       # the parent's thread exists
     ctx = multiprocessing.get_context("fork")
@@ -330,7 +329,7 @@ def test_skippable_slots_keep_every_trajectory_below_the_chain():
     chain = ChainRelaxation(s, 0.0)
     paths = []
     for _ in range(6):
-        st = chain.refine(0.0, target=0.0, time_limit=1.0)
+        st = chain.refine(0.0, target=0.0, work_limit=800_000)
         paths.append(st.path)
     assert chain.skip.any() and st.value > 0
     trajs = []
@@ -353,7 +352,7 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
     s = Scenario.paper(**TINY50)
     rng = np.random.default_rng(seed)
     chain = ChainRelaxation(s, 0.0)
-    chain.refine(0.0, target=0.0, time_limit=0.3, max_cells=3000)
+    chain.refine(0.0, target=0.0, work_limit=250_000, max_cells=3000)
     act = chain.active
     chain.skip[:] = False
     chain.skip[act[rng.random(act.size) < 0.75]] = True
@@ -411,10 +410,10 @@ def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     best = max(aesr(scenario, q, p) for q, p in designs)
     lam = float(rng.uniform(0.0, 2.0)) * scenario.xi0 / scenario.H**2
     chain = ChainRelaxation(scenario, lam)
-    state = chain.refine(best, target=0.0, time_limit=0.5, max_cells=10_000)
+    state = chain.refine(best, target=0.0, work_limit=400_000, max_cells=10_000)
     assert state.value >= best
     # without pruning (incumbent 0) the bound covers every design too
-    free = ChainRelaxation(scenario, lam).refine(0.0, target=0.0, time_limit=0.3, max_cells=10_000)
+    free = ChainRelaxation(scenario, lam).refine(0.0, target=0.0, work_limit=250_000, max_cells=10_000)
     assert free.value >= best
 
 
@@ -422,5 +421,5 @@ def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
 def test_chain_tightens_the_turning_geometry():
     s = Scenario.paper(**TURN67)
     b = upper_bound(s)
-    state = ChainRelaxation(s, b.lam).refine(0.408424, target=0.0, time_limit=4.0)
+    state = ChainRelaxation(s, b.lam).refine(0.408424, target=0.0, work_limit=3_200_000)
     assert 0.408424 <= state.value < b.value

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
+from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 from nlpsec.relax import BOUND_STATUSES
 
 # The values below were measured with this package (see nlpsec.bound); a different
@@ -83,10 +84,18 @@ def test_given_multiplier_is_certified_alone(paper42):
     assert b.value >= bound_of(paper42, pivot_evals=0).value   # the search can only do better
 
 
-def test_slot_bounds_are_above_their_feasible_values(paper60):
+def test_slot_bounds_are_above_the_slot_values_of_feasible_designs(paper60):
+    # g_n(λ) >= [R(q_n, P)]^+ - λP at every point q_n a feasible trajectory visits and every
+    # power: checked on random trajectories and a grid of powers, independently of the
+    # branch and bound's own feasible points
     b = bound_of(paper60)
     assert b.slot_values.shape == (paper60.N,)
-    assert np.all(b.slot_values >= b.slot_lower)
+    grid = np.linspace(0.0, paper60.p_max, 201)
+    for q, _ in random_designs(paper60, np.random.default_rng(7), 20):
+        g_b, g_e = (paper60.xi0 * grid[None, :] / d[:, None] for d in distances_sq(paper60, q))
+        rate = rate_bracket(g_b, g_e, *dispersion_coefficients(paper60))
+        g = np.max(np.maximum(rate, 0.0) - b.lam * grid, axis=1)
+        assert np.all(g <= b.slot_values)
     # the first and last slots are pinned to q_I and q_F, far from Bob: they send nothing
     assert b.slot_values[0] == pytest.approx(0.0, abs=1e-6)
     d = b.to_dict()
@@ -125,6 +134,21 @@ def test_a_cut_bound_is_valid_and_says_so(paper42):
     assert math.isfinite(b.value)
     best = max(aesr(paper42, q, p) for q, p in random_designs(paper42, np.random.default_rng(3), 20))
     assert b.value >= max(best, REFERENCE["nlp"]["jtpo"]["T42_L400"])
+
+
+def test_a_spent_work_limit_gives_the_same_valid_bound_on_every_run(paper42):
+    a = upper_bound(paper42, work_limit=50_000, pivot_evals=0)
+    b = upper_bound(paper42, work_limit=50_000, pivot_evals=0)
+    assert a.status == "max_iter" and "work limit" in a.message
+    assert a.value == b.value and np.array_equal(a.slot_values, b.slot_values)
+    assert a.boxes >= 50_000
+    assert a.value >= REFERENCE["nlp"]["jtpo"]["T42_L400"]
+
+
+@pytest.mark.parametrize("value", [0, -1, 2.5, True])
+def test_bad_work_limit_names_the_field(paper42, value):
+    with pytest.raises(ValueError, match="work_limit"):
+        upper_bound(paper42, work_limit=value)
 
 
 @pytest.mark.parametrize("value", [0, -1.0, math.nan, True, "10"])

@@ -54,7 +54,7 @@ def test_bound_is_exactly_zero_where_no_reachable_point_has_a_positive_rate():
     b = upper_bound(s)
     assert b.value == 0.0 and b.status == "optimal" and b.params["zero_certificate"]
     assert np.max(_rates_on_the_sets(s, np.random.default_rng(0))) <= 0.0
-    sol = solve(s, backend="global", time_limit=20.0)
+    sol = solve(s, backend="global")
     assert sol.upper_bound == 0.0 and sol.aesr == 0.0 and sol.status == "optimal"
 
 

@@ -65,7 +65,7 @@ SPLIT_FRACTION = 0.75
 #: (at least ``cell_rtol``, at most 1 %).
 GAP_SHARE = 0.05
 #: A round splits at most this many cells, or ``SPLITS_PER_CELL`` of the cells alive if
-#: that is more, so that a round (and the time limit's granularity) stays short.
+#: that is more, so that a round (and the work limit's granularity) stays short.
 MAX_SPLITS_PER_ROUND = 8000
 #: Late rounds are mostly their DP, whose cost grows with the cells, so a round that
 #: splits more pays for it with fewer rounds; a round then adds up to about 0.375 times
@@ -98,14 +98,19 @@ SLACK_SHARE = 0.1
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
-#: The next chain DP is allowed this many times the last one's time per cell (it cannot
-#: be cut, and its time per cell varies from round to round).
-DP_MARGIN = 1.5
-#: Cells alive at most (memory: a few MB per 10k cells; time: the chain DP).
+#: Work units of one cell in one round of the chain's DP. The chain's work is counted in
+#: units that do not depend on the machine: one unit per box a cell's branch and bound
+#: examines, ``DP_WEIGHT`` per cell per DP round (a DP visit of a cell costs about five
+#: box bounds). A run of the same work gives the same bound on every machine.
+DP_WEIGHT = 5
+#: Cells alive at most by default (memory: about :data:`BYTES_PER_CELL` each).
 MAX_CELLS = 1_000_000
-#: Seconds the chain runs before :func:`stalled` may stop it: its first rounds are not a
-#: rate.
-STALL_AFTER = 10.0
+#: Memory a cell alive costs, generously [bytes]: its box, slot, value and chain values,
+#: and its share of the k-d trees and temporaries of the DP.
+BYTES_PER_CELL = 512
+#: Work units the chain spends (over all calls) before :func:`stalled` may stop it: its
+#: first rounds are not a rate.
+STALL_AFTER = 7_500_000
 
 
 @dataclass(frozen=True)
@@ -124,9 +129,12 @@ class ChainState:
     boxes: int
     path: np.ndarray | None
     wall_time: float
-    #: why the last call stopped: "target", "time", "stalled", "empty", "no split" or
-    #: "cell budget" (only "time" means more time could still lower the bound)
-    reason: str = "time"
+    #: work units spent over all calls (boxes examined plus DP_WEIGHT per cell per DP)
+    work: int = 0
+    #: why the last call stopped: "target", "work" (its work limit), "time" (its
+    #: deadline), "stalled", "empty", "no split" or "cell budget" (only "work" and "time"
+    #: mean that more could still lower the bound)
+    reason: str = "work"
 
 
 class ChainRelaxation:
@@ -156,7 +164,8 @@ class ChainRelaxation:
         none is, :meth:`refine` quarters it, down to ``MIN_SIZE_FLOOR``.
     deadline : float, optional
         A ``time.perf_counter()`` value by which the initial cells' branch and bounds stop
-        (their values then looser, still valid).
+        (their values then looser, still valid): a cap whose result depends on the
+        machine's speed; without it, the chain's values depend on its inputs only.
     along : array (N, 2) [m], optional
         A trajectory (the best design's): each slot's cells are boxes in a frame whose
         first axis follows its motion at that slot, split so that they are thin along the
@@ -164,8 +173,8 @@ class ChainRelaxation:
         default is the identity (boxes in x, y, split in four).
     threads : int
         1, or 2: the chain DP's forward and backward passes side by side, and the new
-        cells' branch and bound in two halves (the same values as with 1, unless
-        ``deadline`` cuts a branch and bound, which depends on timing either way).
+        cells' branch and bound in two halves (the same values as with 1, unless a
+        deadline cuts a branch and bound, which depends on timing either way).
     """
 
     def __init__(self, scenario: Scenario, lam: float, *, feas_tol: float = FEAS_TOL,
@@ -187,16 +196,16 @@ class ChainRelaxation:
         self.min_size = float(min_size)
         self.max_boxes = int(max_boxes)
         self.boxes = 0
+        self.work = 0                        # work units spent (DP_WEIGHT)
         # perf_counter() by which the cells' branch and bounds must end (the initial ones
-        # here: a cut value is looser, still valid); refine() sets it per round
+        # here: a cut value is looser, still valid); refine() sets it per call
         self.deadline: float | None = deadline
-        self.last_dp = 0.0                   # wall time of the last chain DP [s]
-        self.dp_per_cell = 0.0               # and per cell it had [s]
+        self.last_dp = 0.0                   # wall time of the last chain DP [s] (for the log)
         # the last DP's result while no cell was split since: pruning keeps it exact (a
         # cell's best chain never passes a pruned cell, whose chains are all below the
         # threshold), so a call that starts where the last one stopped reuses it
         self._dp: ChainDP | None = None
-        self.history: list[tuple[float, float]] = []   # (perf_counter(), best bound) per round
+        self.history: list[tuple[float, float]] = []   # (work, best bound) per round
         self.rounds = 0
         self.pruned = 0
         self.pruned_max = -math.inf     # largest best-chain value of a pruned cell (sum units)
@@ -246,7 +255,9 @@ class ChainRelaxation:
         every = np.arange(slot.size)
         threaded = self._threaded(slot.size)
         one, two = np.array_split(every, 2) if threaded else (every, every[:0])
-        self.boxes += sum(side_by_side(threaded, lambda: run(one), lambda: run(two)))
+        boxes = sum(side_by_side(threaded, lambda: run(one), lambda: run(two)))
+        self.boxes += boxes
+        self.work += boxes
         return out
 
     def _threaded(self, cells: int) -> bool:
@@ -278,6 +289,7 @@ class ChainRelaxation:
 
     def _chains(self) -> ChainDP:
         """The DP over the cells (sorted by slot first, in place)."""
+        self.work += DP_WEIGHT * self.cells.shape[0]
         order = np.argsort(self.slot, kind="stable")
         if self.active.size:
             self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
@@ -300,27 +312,31 @@ class ChainRelaxation:
             - 1e3 * REL * s.N
 
     # ---- the loop ----------------------------------------------------------------
-    def refine(self, incumbent: float, *, target: float, time_limit: float,
+    def refine(self, incumbent: float, *, target: float, work_limit: int,
                max_cells: int = MAX_CELLS, useful_below: float | None = None,
-               horizon: float | None = None) -> ChainState:
-        """Prune and split until the bound is at most ``target`` or ``time_limit`` [s] is
-        spent; ``incumbent`` is the AESR of a feasible design (where the slack that the
-        splits share out starts).
+               horizon: int | None = None, deadline: float | None = None) -> ChainState:
+        """Prune and split until the bound is at most ``target`` or this call has spent
+        ``work_limit`` work units (:data:`DP_WEIGHT`); ``incumbent`` is the AESR of a
+        feasible design (where the slack that the splits share out starts).
 
         ``useful_below``: a bound already known (e.g. :func:`nlpsec.upper_bound`'s). The
         chain only helps once its own bound is below it, so the loop also stops when, at
-        the rate of its last rounds, it would not get there within the time left (checked
-        after ``STALL_AFTER`` seconds of rounds over all calls: its first rounds are not a
-        rate). ``horizon`` [s]: the time the caller may still give the chain over all its
-        calls (default ``time_limit``), which that rule compares with.
+        the rate of its last rounds (bound per work unit), it would not get there within
+        the work left (checked after ``STALL_AFTER`` units over all calls: its first
+        rounds are not a rate). ``horizon``: the work the caller may still give the chain
+        over all its calls (default ``work_limit``), which that rule compares with.
+        ``max_cells``: the cells alive at most (memory). ``deadline``: a
+        ``time.perf_counter()`` value at which the call stops too (a cap: where it binds,
+        the result depends on the machine's speed).
 
         Cells are pruned at (just below) ``target``: a later call with a lower target
         cannot get below that one (its cells are gone; the bound stays valid). The
         global backend's targets only rise with its incumbent.
 
         Returns the state after the last round (its ``value`` is the best bound so far)."""
-        t0 = time.perf_counter()
-        horizon = time_limit if horizon is None else max(horizon, time_limit)
+        t0, w0 = time.perf_counter(), self.work
+        horizon = work_limit if horizon is None else max(horizon, work_limit)
+        self.deadline = deadline
         thr = self._from_aesr(max(incumbent, 0.0)) if incumbent > 0 else -math.inf
         # cells are pruned at the target, not at the incumbent: a chain through a pruned cell
         # is then worth at most (nearly) the target, so the bound max(best chain, pruned) can
@@ -328,38 +344,37 @@ class ChainRelaxation:
         # in a run) leave the DP. Splits still share out the slack above the incumbent.
         prune_at = max(incumbent, 0.0) + max(target - max(incumbent, 0.0), 0.0) * (1.0 - PRUNE_MARGIN)
         thr_prune = max(thr, self._from_aesr(prune_at)) if prune_at > 0 else thr
-        if self.rounds and (0.0 if self._dp_stands() else self.last_dp) + DP_MARGIN * self.last_dp > time_limit:
+        dp_cost = DP_WEIGHT * self.cells.shape[0]
+        if self.rounds and (0 if self._dp_stands() else dp_cost) + dp_cost > work_limit:
             # no room for a DP (unless the last one stands), splits and the next DP
-            return self._state(t0, "time")
+            return self._state(t0, "work")
         while True:
             dp = self._round(incumbent, thr_prune)
             if self.best_value <= target or self.cells.shape[0] == 0:
                 reason = "target" if self.best_value <= target else "empty"
                 break
             self._retune(incumbent, dp.total)
-            now = time.perf_counter()
-            elapsed = now - t0
-            self.history.append((now, self.best_value))
-            ran = now - self.history[0][0]
+            used = self.work - w0
+            self.history.append((self.work, self.best_value))
+            ran = self.work - self.history[0][0]
             if (useful_below is not None and ran >= min(STALL_AFTER, 0.5 * horizon)
-                    and stalled(self.history, useful_below, horizon - elapsed)):
+                    and stalled(self.history, useful_below, horizon - used)):
                 log.info("chain: stopped at %.6f, above the known bound %.6f, and not getting there "
-                         "in the %.1f s left at its current rate", self.best_value, useful_below,
-                         horizon - elapsed)
+                         "in the %d work units left at its current rate", self.best_value, useful_below,
+                         horizon - used)
                 reason = "stalled"
+                break
+            if deadline is not None and time.perf_counter() > deadline:
+                reason = "time"
                 break
             split, reason = self._choose_splits(dp, thr, max_cells)
             if split is None:
                 break
-            # the next round's chain DP cannot be cut: allow it the last DP's time per cell
-            # times the cells after the splits (at most 4 per split cell), with a margin,
-            # and stop the new cells' branch and bounds in time for it (their values then
-            # looser, still valid)
-            next_dp = DP_MARGIN * self.dp_per_cell * (self.cells.shape[0] + 3 * np.count_nonzero(split))
-            if time.perf_counter() - t0 + next_dp > time_limit:
-                reason = "time"
+            # the next round's DP cannot be cut: start the round only if its DP fits
+            # (at most 4 cells per split cell)
+            if used + DP_WEIGHT * (self.cells.shape[0] + 3 * np.count_nonzero(split)) > work_limit:
+                reason = "work"
                 break
-            self.deadline = t0 + time_limit - next_dp
             self._split(split)
         return self._state(t0, reason)
 
@@ -372,7 +387,6 @@ class ChainRelaxation:
             t_dp = time.perf_counter()
             dp = self._chains()
             self.last_dp = time.perf_counter() - t_dp
-            self.dp_per_cell = self.last_dp / max(self.cells.shape[0], 1)
             self.rounds += 1
         bound_sum = max(dp.total, self.pruned_max)
         value = self._to_aesr(bound_sum) if math.isfinite(bound_sum) else (
@@ -451,7 +465,7 @@ class ChainRelaxation:
     def _state(self, t0: float, reason: str) -> ChainState:
         return ChainState(value=self.best_value, rounds=self.rounds, cells=int(self.cells.shape[0]),
                           pruned=self.pruned, boxes=self.boxes, path=self.best_path,
-                          wall_time=time.perf_counter() - t0, reason=reason)
+                          wall_time=time.perf_counter() - t0, work=self.work, reason=reason)
 
     def _split(self, mask: np.ndarray) -> None:
         """Split each masked cell in four, or, in frames along the motion, in two across
@@ -494,9 +508,10 @@ class ChainRelaxation:
         self._skip_zero_cells()
 
 
-def stalled(history: list[tuple[float, float]], goal: float, time_left: float) -> bool:
-    """True when the bound, still above ``goal``, would not reach it in ``time_left`` [s]
-    at the rate of the last half of the rounds (at least 3 rounds in)."""
+def stalled(history: list[tuple[float, float]], goal: float, left: float) -> bool:
+    """True when the bound, still above ``goal``, would not reach it within ``left`` (of
+    the history's first coordinate: work units, or seconds) at the rate of the last half
+    of the rounds (at least 3 rounds in); ``history``: (work or time, bound) per round."""
     if len(history) < 3:
         return False
     t1, v1 = history[-1]
@@ -505,5 +520,5 @@ def stalled(history: list[tuple[float, float]], goal: float, time_left: float) -
     t0, v0 = history[len(history) // 2 - 1]
     if not math.isfinite(v0) or t1 <= t0:
         return False
-    rate = (v0 - v1) / (t1 - t0)      # bound decrease per second
-    return rate <= 0 or (v1 - goal) / rate > time_left
+    rate = (v0 - v1) / (t1 - t0)      # bound decrease per unit
+    return rate <= 0 or (v1 - goal) / rate > left
