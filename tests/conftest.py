@@ -106,7 +106,10 @@ point = st.tuples(coord, coord)
 
 @st.composite
 def scenarios(draw):
-    """Random valid scenarios in a 2 km square, kept small (N <= 16) for CI."""
+    """Random valid scenarios in a 2 km square, kept small (N <= 16) for CI, over (and
+    beyond) the ranges of the harness's whole-scenario sampler: every radio parameter
+    varies (H, v_max, dt, P_max and P_bar below it, xi0, L including inf, both error
+    probabilities)."""
     q_start, q_end = draw(point), draw(point)
     n = draw(st.integers(2, 16))
     dt = draw(st.sampled_from([0.5, 1.0, 2.0]))
@@ -116,9 +119,9 @@ def scenarios(draw):
     p_max = draw(st.floats(0.0, 40.0))
     L = draw(st.one_of(st.just(math.inf), st.floats(50.0, 5000.0)))
     return Scenario(
-        T=n * dt, dt=dt, H=draw(st.floats(50.0, 300.0)), v_max=v_max, p_max_dbm=p_max,
-        p_avg_dbm=p_max - draw(st.floats(0.0, 10.0)), L=L,
-        eps_bob=draw(st.floats(1e-7, 1e-2)), eps_eve=draw(st.floats(1e-4, 0.2)),
+        T=n * dt, dt=dt, H=draw(st.floats(20.0, 300.0)), v_max=v_max, p_max_dbm=p_max,
+        p_avg_dbm=p_max - draw(st.floats(0.0, 12.0)), xi0_db=draw(st.floats(40.0, 80.0)), L=L,
+        eps_bob=draw(st.floats(1e-7, 1e-2)), eps_eve=draw(st.floats(1e-4, 0.35)),
         bob=draw(point), eve=draw(point), q_start=q_start, q_end=q_end,
     )
 
