@@ -27,7 +27,8 @@ def assert_valid_solution(sol, tol=1e-6):
 
 
 # ---- scenarios several test modules use (Scenario.paper keyword arguments) --------
-# The two geometries of issue 10 (random Bob, Eve, start and end).
+# Two random geometries (Bob, Eve, start and end) where the UAV turns far from Bob, and
+# where a tiny positive optimum hides in one slot.
 TURN67 = dict(T=67.0, L=1000.0, bob=(-276.2, 17.2), eve=(-40.7, -437.7), q_start=(113.1, 282.1),
               q_end=(74.4, -191.9))
 HIDDEN87 = dict(T=87.0, L=100.0, bob=(-122.3, 256.3), eve=(284.6, -487.2), q_start=(-162.7, -392.2),
@@ -38,7 +39,7 @@ TINY50 = dict(T=50.0, L=400, bob=(-239.8, -320.6), eve=(351.5, -307.1), q_start=
               q_end=(68.0, 202.4))
 
 
-# ---- results computed once per test session --------------------------------------
+# ---- results computed once per test run ---------------------------------------------
 # (once per pytest-xdist worker process: the tests run in up to four, see pyproject.toml)
 # The certified bound and the solves are deterministic functions of their arguments
 # (tests/test_bound.py pins the bounds, tests/test_regression.py the solves, and
@@ -50,7 +51,7 @@ _SOLUTIONS: dict = {}
 
 
 def bound_of(scenario, **options):
-    """``nlpsec.upper_bound(scenario, **options)``, computed once per session."""
+    """``nlpsec.upper_bound(scenario, **options)``, computed once per test run."""
     key = (scenario, tuple(sorted(options.items())))
     if key not in _BOUNDS:
         _BOUNDS[key] = _upper_bound(scenario, **options)
@@ -59,7 +60,7 @@ def bound_of(scenario, **options):
 
 def solved(scenario, backend="nlp", scheme="jtpo", seed=0, **options):
     """``nlpsec.solve(scenario, backend, scheme, seed=seed, **options)``, computed once per
-    session (the regression cases and the backend tests assert on the same solve)."""
+    test run (the regression cases and the backend tests assert on the same solve)."""
     key = (scenario, backend, scheme, seed, tuple(sorted(options.items())))
     if key not in _SOLUTIONS:
         _SOLUTIONS[key] = solve(scenario, backend=backend, scheme=scheme, seed=seed, **options)
@@ -69,7 +70,7 @@ def solved(scenario, backend="nlp", scheme="jtpo", seed=0, **options):
 @pytest.fixture
 def shared_bounds(monkeypatch):
     """Code under test that calls ``nlpsec.upper_bound`` in this process (the harness run
-    in-process, backend "global") gets the session's bounds: the same values, computed once."""
+    in-process, backend "global") gets the test run's bounds: the same values, computed once."""
     from nlpsec.backends import globalopt
 
     monkeypatch.setattr(nlpsec, "upper_bound", bound_of)
@@ -90,7 +91,7 @@ def pytest_xdist_auto_num_workers(config):
     """``-n auto`` (pyproject.toml): one test worker per CPU this process may run on, as
     :func:`nlpsec.parallel.default_workers` counts them (pytest-xdist would count the
     host's physical cores, which in a container limited to 2 CPUs can be many more), at
-    most 4 (each worker recomputes the session's shared results)."""
+    most 4 (each worker recomputes the shared results)."""
     from nlpsec.parallel import default_workers
 
     return min(default_workers(), 4)

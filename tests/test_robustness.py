@@ -150,7 +150,7 @@ def test_sca_subproblem_exception_is_a_status(paper42, monkeypatch):
 
 # ---- reproducibility -------------------------------------------------------------------
 def test_sca_is_bit_reproducible(paper60):
-    # the session's solve (earlier in this process) and a new one
+    # the shared solve (earlier in this process) and a new one
     a, b = solved(paper60, backend="sca"), solve(paper60, backend="sca")
     assert a.aesr == b.aesr
     np.testing.assert_array_equal(a.trajectory, b.trajectory)

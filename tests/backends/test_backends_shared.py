@@ -26,11 +26,11 @@ EVERY = list(BACKENDS)
 FAST = {"nlp": {"polish": 0}, "sca": {"sca_max_iter": 30},
         "global": {"work_limit": 200_000, "sca": False, "seeds": 0}}
 
-# Issue 10 (a): both backends found AESR 0 here, yet flying to the reachable point
+# Both backends once found AESR 0 here, yet flying to the reachable point
 # nearest Bob (0-based slot 41) and sending P_max there alone is feasible with 0.000715.
 FAR_BOB = Scenario.paper(T=87, L=100, bob=(-122.3, 256.3), eve=(284.6, -487.2),
                          q_start=(-162.7, -392.2), q_end=(262.0, -311.7))
-# Issue 10 (b), from NOTES.md: the SCA's design powers 10 slots of which 6 have a positive
+# The SCA's design powers 10 slots of which 6 have a positive
 # rate; the NLP from it (maximising the bracket without [.]^+) switched every slot off.
 GEOMETRY_9 = Scenario.paper(T=60, L=400, bob=(464.24, -242.89), eve=(379.54, -55.63))
 
@@ -51,7 +51,7 @@ def _assert_power_nonnegative(sol):
 
 
 @pytest.mark.parametrize("backend", EVERY)
-def test_issue10_single_slot_init_is_never_lost(backend):
+def test_a_single_slot_init_is_never_lost(backend):
     q, P = _single_slot_design(FAR_BOB)
     assert nlpsec.check_feasible(FAR_BOB, q, P).ok
     value = nlpsec.aesr(FAR_BOB, q, P)
@@ -78,7 +78,7 @@ def _geometry9_sca_point() -> dict:
 
 
 @pytest.mark.parametrize("backend", MULTISTART)
-def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
+def test_an_sca_design_with_negative_slots_is_never_lost(backend):
     raw = copy.deepcopy(_geometry9_sca_point())  # the SCA's own point, before any repair
     rates = nlpsec.secrecy_rates(GEOMETRY_9, raw["q"], raw["P"], clip=False)
     powered = raw["P"] > 1e-6 * GEOMETRY_9.p_max
@@ -87,7 +87,7 @@ def test_issue10_sca_design_with_negative_slots_is_never_lost(backend):
     assert_valid_solution(sol)
     _assert_power_nonnegative(sol)
     assert sol.aesr >= raw["aesr"] > 0.02
-    # the start from the init converges near it, not to 0 (issue 10: Ipopt switched every
+    # the start from the init converges near it, not to 0 (Ipopt once switched every
     # slot off); it may end a few 1e-8 below the init (the SCA point is 0.02050539, Ipopt
     # from it 0.02050536), and then the init itself is what solve returns (asserted above)
     assert sol.starts[1].converged and sol.starts[1].aesr >= raw["aesr"] * (1 - 1e-5)

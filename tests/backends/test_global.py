@@ -66,7 +66,7 @@ def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design(shar
     s = Scenario.paper(**HIDDEN87)
     q, P = via_point_design(s, 41, (-64.30, -2.14))
     P = np.zeros(s.N)
-    P[41] = s.p_max                     # the single-slot design, AESR about 7e-4
+    P[41] = s.p_max                     # a single-slot design, AESR about 7e-4
     assert check_feasible(s, q, P).ok
     v = aesr(s, q, P)
     assert v > 5e-4

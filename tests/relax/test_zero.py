@@ -38,7 +38,7 @@ ZERO14 = dict(T=44.0, L=100.0, bob=(158.7, -5.6), eve=(-71.3, 250.1), q_start=(4
 
 
 def test_negative_power_is_never_feasible_and_bound_is_zero_where_eve_is_closer():
-    # issue 10: P = -1e-7 W passed the check and beat the bound at L = inf
+    # P = -1e-7 W must not pass the check: with L = inf it would beat the bound
     s = Scenario.paper(L=math.inf, bob=(5000.0, 5000.0), eve=(200.0, 0.0), p_avg_dbm=0.0)
     q = trajectories.line_segment(s)
     P = np.zeros(s.N)
@@ -76,6 +76,7 @@ def test_a_zero_bound_is_never_given_where_some_point_has_a_positive_rate(seed):
 
 
 def test_error_probabilities_of_one_half_and_above_are_rejected():
-    # issue 10: eps_eve = 0.999, L = 1 made a feasible design beat the bound (0.6081 > 0.1275)
+    # the normal approximation of (4) is for small error probabilities: at eps_eve = 0.999,
+    # L = 1 a feasible design would beat the bound (0.6081 > 0.1275)
     with pytest.raises(ValueError, match=r"eps_eve must be in the open interval \(0, 0.5\)"):
         Scenario.paper(eps_eve=0.999, L=1, eve=(200.0, 0.0))
