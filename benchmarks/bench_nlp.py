@@ -1,31 +1,31 @@
-"""Benchmark of the NLP backend (medians of repeated runs; a plain script, not a test).
+"""Benchmark of the NLP backend at fine time steps, old code against new in one run.
 
-    python benchmarks/bench_nlp.py [--repeat 5]
-    python benchmarks/bench_nlp.py --issue13 OLD_TREE NEW_TREE [--repeat 3]
+    python benchmarks/bench_nlp.py --old OLD_TREE [--repeat 3] [--dt 0.1 0.05 0.02 0.01]
+                                   [--regression] [--out FILE]
     python benchmarks/bench_nlp.py --pool [--repeat 3]
 
-Default: a Markdown table: one Ipopt solve at N = 60 (solver already built), 64 starts
-at N = 60 on 2 workers (active-set search off, pool warm), and one start from the
-line-segment start at N = 60, 240, 600, 1200 (dt = T / N, T = 60 s) as ``solve`` runs
-it (coarse-to-fine above N = 120), and as a single cold Ipopt solve for comparison.
+Default (``--old``): ``solve(Scenario.paper(T=60, dt=dt), backend="nlp", starts=1)`` for
+each ``dt`` (N = 60 / dt slots), each run in a fresh process with ``PYTHONPATH`` set to
+one source tree: OLD_TREE (e.g. ``git worktree add /tmp/base <previous commit>``) or this
+one. The process imports nlpsec, then calls ``solve`` twice: the first call includes
+building the solvers (CasADi ``nlpsol``), the second is what a user's repeated calls
+cost. Both calls are timed (wall clock and process CPU time). The trees are interleaved
+(old, new, old, new, ...) ``--repeat`` times; the tables give medians and the AESR of
+each tree. The targets: new N = 6000 within 10 times new N = 600 (one start, second
+call; the first call is reported too), and an AESR at dt = 0.05, 0.02, 0.01 at least
+the old one. ``--regression`` also solves the regression cases
+(tests/regression_values.json: the paper scenario, every scheme, 32 starts, seed 0) in
+both trees and compares the NLP's values to the last bit. Writes
+``benchmarks/results/nlp.json`` (or ``--out``) with the machine, date, commit and command.
 
-``--issue13 OLD NEW``: the cases of issue 13, each run in a fresh process with
-``PYTHONPATH`` set to one source tree, the trees interleaved (old, new, old, new, ...),
-``--repeat`` times; the table gives the medians and new / old. The cases only use the
-public ``nlpsec.solve``, so any version of the package runs them:
-
-- ``solve(Scenario.paper(T=60, dt=0.1), backend="nlp", starts=1)`` (N = 600) and
-  ``starts=32``; ``dt=0.01`` (N = 6000) with one start. Each process calls ``solve`` once
-  untimed (Ipopt solvers built, worker pool started where ``solve`` uses one), then
-  times the second call: what a user's repeated calls cost. N = 6000 runs only in the
-  new tree unless ``--old-6000`` (the old local search re-solves it cold: minutes);
-- ``python -c "import nlpsec; nlpsec.solve(nlpsec.Scenario.paper(T=60), backend='nlp',
-  starts=64)"``, the whole process timed, import and pool start-up included.
+The cases only use the public ``nlpsec.solve``, so any version of the package runs them.
+Shared machines are noisy: run under ``nice`` only when nothing else runs, and read the
+CPU columns beside the wall ones.
 
 ``--pool``: the numbers behind :data:`nlpsec.parallel.IN_PROCESS_BELOW`: the cost of one
 start per slot in this process (N = 60, 240, 600; polish off), and the start-up cost of
 a new 2-worker pool (a fresh pool running 2 one-start jobs at N = 60, minus the same on
-the pool once started).
+the pool once started). Prints only.
 """
 
 from __future__ import annotations
@@ -33,83 +33,122 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
 import statistics
 import subprocess
 import sys
 import time
 
-# the --issue13 cases: (name, code run in a fresh process that prints the timed seconds)
+from record import write
+
+HERE = pathlib.Path(__file__).resolve().parent.parent
+
+# run in a fresh process: two calls, each timed (wall, cpu), then the AESR
 _TIMED = """
-import json, sys, time
+import json, time
 import nlpsec
-s = nlpsec.Scenario.paper(T=60.0, dt={dt})
-nlpsec.solve(s, backend="nlp", starts={starts})
-t = time.perf_counter()
-sol = nlpsec.solve(s, backend="nlp", starts={starts})
-print(json.dumps([time.perf_counter() - t, sol.aesr]))
+s = nlpsec.Scenario.paper(T=60.0, dt={dt!r})
+calls = []
+for _ in range(2):
+    t, c = time.perf_counter(), time.process_time()
+    sol = nlpsec.solve(s, backend="nlp", starts=1)
+    calls.append([time.perf_counter() - t, time.process_time() - c])
+print(json.dumps({{"calls": calls, "aesr": sol.aesr, "status": sol.status, "N": s.N}}))
 """
-_FRESH = ("import nlpsec; nlpsec.solve(nlpsec.Scenario.paper(T=60), backend='nlp', starts=64)")
-CASES = [
-    ("solve(nlp, starts=1), N = 600", _TIMED.format(dt=0.1, starts=1)),
-    ("solve(nlp, starts=32), N = 600", _TIMED.format(dt=0.1, starts=32)),
-    ("solve(nlp, starts=1), N = 6000", _TIMED.format(dt=0.01, starts=1)),
-    ("64 starts, N = 60, fresh process (whole process)", None),
-]
+
+# the regression cases (tests/test_regression.py's NLP solves), values as repr strings
+_REGRESSION = """
+import json, pathlib
+import nlpsec
+doc = json.loads(pathlib.Path({path!r}).read_text())
+out = {{}}
+for key in sorted(doc["values"]):
+    T, L, scheme, backend = key.split("/")
+    if backend == "nlp":
+        sol = nlpsec.solve(nlpsec.Scenario.paper(T=float(T), L=float(L)), backend="nlp", scheme=scheme,
+                           starts=doc["starts"], seed=doc["seed"])
+        out[key] = repr(sol.aesr)
+print(json.dumps(out))
+"""
 
 
-def _run_case(tree: str, code: str | None) -> tuple[float, float | None]:
-    env = {**os.environ, "PYTHONPATH": os.path.abspath(tree)}
-    t = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", code or _FRESH], env=env, cwd=tree, capture_output=True,
-                         text=True, check=True)
-    wall = time.perf_counter() - t
-    if code is None:
-        return wall, None
-    seconds, aesr = json.loads(out.stdout.strip().splitlines()[-1])
-    return seconds, aesr
+def _child(tree: pathlib.Path, code: str) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _fmt(value: float | None, digits: int) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
+def _commit(tree: pathlib.Path) -> str | None:
+    out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=tree, capture_output=True, text=True)
+    return out.stdout.strip() if out.returncode == 0 else None
 
 
-def _load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+def _summary(runs: list[dict]) -> dict:
+    med = lambda k, j: statistics.median(r["calls"][k][j] for r in runs)  # noqa: E731
+    return {"first_wall": med(0, 0), "first_cpu": med(0, 1), "second_wall": med(1, 0), "second_cpu": med(1, 1),
+            "aesr": runs[-1]["aesr"], "status": runs[-1]["status"], "runs": [r["calls"] for r in runs]}
 
 
-def issue13(old: str, new: str, repeat: int, old_6000: bool) -> None:
-    print(f"load before: {_load()}")
-    rows = []
-    for name, code in CASES:
-        times: dict[str, list] = {"old": [], "new": []}
-        aesr: dict[str, float | None] = {}
-        for _ in range(repeat):
-            for side, tree in (("old", old), ("new", new)):
-                if side == "old" and "6000" in name and not old_6000:
-                    continue
-                t, a = _run_case(tree, code)
-                times[side].append(t)
-                aesr[side] = a
-                print(f"  {name} [{side}]: {t:.3f} s, AESR {a}, load {_load()}", file=sys.stderr, flush=True)
-        med = {k: statistics.median(v) if v else None for k, v in times.items()}
-        rows.append((name, med, aesr))
-    print(f"load after: {_load()}")
-    print("| case | old [s] | new [s] | new / old | AESR old | AESR new |")
-    print("|---|---|---|---|---|---|")
-    for name, med, aesr in rows:
-        o, n = med["old"], med["new"]
-        ratio = "-" if o is None else f"{n / o:.2f}"
-        print(f"| {name} | {_fmt(o, 3)} | {_fmt(n, 3)} | {ratio} | {_fmt(aesr.get('old'), 6)} "
-              f"| {_fmt(aesr.get('new'), 6)} |")
-    n600 = rows[0][1]["new"]
-    n6000 = rows[2][1]["new"]
-    print(f"\nnew N = 6000 / new N = 600 (one start): {n6000 / n600:.1f}x")
+def fine_steps(old: pathlib.Path, dts: list[float], repeat: int) -> dict:
+    trees = {"old": old, "new": HERE}
+    runs: dict = {(dt, side): [] for dt in dts for side in trees}
+    print(f"load average before: {os.getloadavg()}", flush=True)
+    for k in range(repeat):
+        for dt in dts:
+            for side, tree in trees.items():  # interleaved: old, new, old, new, ...
+                r = _child(tree, _TIMED.format(dt=dt))
+                runs[(dt, side)].append(r)
+                print(f"  [{k + 1}/{repeat}] dt = {dt:g} ({side}): " + ", ".join(
+                    f"{w:.2f} s wall / {c:.2f} s cpu" for w, c in r["calls"]) + f", AESR {r['aesr']!r}",
+                    file=sys.stderr, flush=True)
+    print(f"load average after: {os.getloadavg()}\n")
+    cases = []
+    for dt in dts:
+        N = runs[(dt, "new")][0]["N"]
+        cases.append({"dt": dt, "N": N, **{side: _summary(runs[(dt, side)]) for side in trees}})
+    print(f"solve(Scenario.paper(T=60, dt=dt), backend='nlp', starts=1), medians of {repeat} fresh processes\n")
+    print("| dt [s] | N | call | old wall [s] | new wall [s] | new / old | old cpu [s] | new cpu [s] "
+          "| AESR old | AESR new |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for c in cases:
+        for call in ("first", "second"):
+            o, n = c["old"], c["new"]
+            print(f"| {c['dt']:g} | {c['N']} | {call} | {o[call + '_wall']:.3f} | {n[call + '_wall']:.3f} "
+                  f"| {n[call + '_wall'] / o[call + '_wall']:.2f} | {o[call + '_cpu']:.3f} | {n[call + '_cpu']:.3f} "
+                  f"| {o['aesr']:.9f} | {n['aesr']:.9f} |")
+    by_n = {c["N"]: c for c in cases}
+    ratios = {}
+    if 600 in by_n and 6000 in by_n:
+        for side in trees:
+            for key in ("first_wall", "first_cpu", "second_wall", "second_cpu"):
+                ratios[f"{side}_{key}_6000_over_600"] = by_n[6000][side][key] / by_n[600][side][key]
+        print("\nN = 6000 / N = 600: " + ", ".join(f"{k} {v:.1f}x" for k, v in ratios.items()))
+    not_below = {f"{c['dt']:g}": c["new"]["aesr"] >= c["old"]["aesr"] for c in cases if c["N"] > 600}
+    print(f"new AESR >= old at {sorted(not_below)}: {not_below}")
+    targets = {}
+    if "new_second_wall_6000_over_600" in ratios:
+        value = ratios["new_second_wall_6000_over_600"]
+        targets["nlp_starts1_6000_over_600"] = {"value": value, "limit": 10.0, "met": value <= 10.0,
+                                                "measure": "median wall time of the second call in a fresh process"}
+    targets["aesr_not_below_old"] = {"value": not_below, "met": all(not_below.values())}
+    return {"old": {"tree": str(old), "commit": _commit(old)}, "repeat": repeat, "cases": cases, "ratios": ratios,
+            "targets": targets}
+
+
+def regression(old: pathlib.Path) -> dict:
+    path = HERE / "tests" / "regression_values.json"
+    values = {side: _child(tree, _REGRESSION.format(path=str(path))) for side, tree in (("old", old), ("new", HERE))}
+    moved = {k: (values["old"][k], values["new"][k]) for k in values["old"] if values["old"][k] != values["new"][k]}
+    print(f"\nregression cases (NLP, 32 starts): {len(values['new'])} solved, "
+          f"{len(values['new']) - len(moved)} identical to the last bit" + (f"; moved: {moved}" if moved else ""))
+    return {"cases": len(values["new"]), "identical": len(values["new"]) - len(moved), "moved": moved,
+            "values": values["new"]}
 
 
 def pool_costs(repeat: int) -> None:
     from nlpsec import Scenario, parallel, solve
 
-    print(f"load before: {_load()}")
+    print(f"load before: {os.getloadavg()}")
     print("| quantity | median [s] | per start and slot [ms] |")
     print("|---|---|---|")
     for N in (60, 240, 600):
@@ -135,72 +174,27 @@ def pool_costs(repeat: int) -> None:
     print(f"| 2 starts, N = 60, new 2-worker pool | {statistics.median(fresh):.3f} | |")
     print(f"| 2 starts, N = 60, pool already started | {statistics.median(warm):.3f} | |")
     print(f"| pool start-up (difference) | {statistics.median(fresh) - statistics.median(warm):.3f} | |")
-    print(f"load after: {_load()}")
-
-
-def default_table(repeat: int) -> None:
-    from nlpsec import Scenario, solve
-    from nlpsec.backends import nlp
-    from nlpsec.multistart import StartTask
-    from nlpsec.starts import initial_guess
-
-    settings = nlp.IpoptSettings.of()
-    coarse_default = nlp._DEFAULTS["coarse"]
-
-    def one_solve(scenario: Scenario, repeat: int, coarse: int = coarse_default):
-        kind, q, P = initial_guess(scenario, 0, 0)
-        task = StartTask(0, 0, kind, q, P)
-        options = {**nlp._DEFAULTS, "coarse": coarse}
-        for n, warm in ((scenario.N, False), (scenario.N, True), (coarse_default, False)):
-            nlp._solver(n, settings, warm)  # build outside the timing
-        times, res = [], None
-        for _ in range(repeat):
-            t = time.perf_counter()
-            res = nlp.run_start(scenario, task, False, options)
-            times.append(time.perf_counter() - t)
-        return statistics.median(times), res
-
-    rows = []
-    base = Scenario.paper(T=60.0)
-    t, res = one_solve(base, repeat * 4)
-    rows.append(("one solve, N = 60", t, f"{res.iterations} it, AESR {res.aesr:.6f}"))
-    solve(base, starts=4, workers=2, polish=0)  # warm the pool
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        sol = solve(base, starts=64, workers=2, polish=0)
-        times.append(time.perf_counter() - t0)
-    rows.append(("64 starts, N = 60, 2 workers", statistics.median(times),
-                 f"best AESR {sol.aesr:.6f}, {sol.n_local_optima} local optima"))
-    for coarse in (coarse_default, 0):
-        for N in (60, 240, 600, 1200):
-            if coarse == 0 and N == 60:
-                continue
-            s = Scenario.paper(T=60.0, dt=60.0 / N)
-            t, res = one_solve(s, repeat, coarse)
-            aesr = "-" if res.aesr is None else f"{res.aesr:.6f}"
-            how = "cold single solve" if coarse == 0 else ("coarse-to-fine" if N > 2 * coarse_default else "single solve")
-            rows.append((f"one start, N = {N} ({how})", t, f"{res.iterations} it, {res.status}, AESR {aesr}"))
-    print("| case | median wall time [s] | notes |")
-    print("|---|---|---|")
-    for name, t, note in rows:
-        print(f"| {name} | {t:.3f} | {note} |")
+    print(f"load after: {os.getloadavg()}")
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeat", type=int, default=None, help="repetitions (default 5; 3 with --issue13, --pool)")
-    ap.add_argument("--issue13", nargs=2, metavar=("OLD_TREE", "NEW_TREE"),
-                    help="time issue 13's cases in two source trees, interleaved")
-    ap.add_argument("--old-6000", action="store_true", help="with --issue13: run N = 6000 in the old tree too")
+    ap.add_argument("--old", type=pathlib.Path, help="source tree of the old code (a worktree of an older commit)")
+    ap.add_argument("--repeat", type=int, default=3, help="fresh processes per case and tree (default 3)")
+    ap.add_argument("--dt", type=float, nargs="+", default=[0.1, 0.05, 0.02, 0.01], help="slot lengths [s], T = 60 s")
+    ap.add_argument("--regression", action="store_true", help="also compare the regression cases' NLP values")
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="result file (default benchmarks/results/nlp.json)")
     ap.add_argument("--pool", action="store_true", help="measure the pool's start-up and the per-start cost")
     args = ap.parse_args(argv)
-    if args.issue13:
-        issue13(*args.issue13, args.repeat or 3, args.old_6000)
-    elif args.pool:
-        pool_costs(args.repeat or 3)
-    else:
-        default_table(args.repeat or 5)
+    if args.pool:
+        pool_costs(args.repeat)
+        return
+    if args.old is None:
+        ap.error("--old OLD_TREE is required (or --pool)")
+    data = {"fine_steps": fine_steps(args.old.resolve(), args.dt, args.repeat)}
+    if args.regression:
+        data["regression"] = regression(args.old.resolve())
+    print(f"\nwritten: {write('nlp', data, argv, out=args.out)}")
 
 
 if __name__ == "__main__":
