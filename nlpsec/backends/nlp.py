@@ -58,8 +58,10 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from .. import multistart
-from ..model import check_feasible, rate_bracket_expr, aesr as exact_aesr
+from .. import multistart, trajectories
+from ..model import check_feasible, dispersion_coefficients, distances_sq, rate_bracket, rate_bracket_expr
+from ..model import aesr as exact_aesr
+from ..primal import budget_power, via_point_design
 from ..scaling import ScaledScenario
 from ._common import check_init, merge_options
 from ..scenario import Scenario
@@ -83,7 +85,7 @@ _IPOPT_STATUS = {
 #: from the starting point, sent fine grids (N = 600) into restoration and failure.
 IPOPT_DEFAULTS = {"max_iter": 3000, "tol": 1e-9, "constr_viol_tol": 1e-9, "nlp_scaling_method": "none"}
 
-_DEFAULTS = {"ipopt": None, "polish": 6, "verbose": False, "coarse": 60}
+_DEFAULTS = {"ipopt": None, "polish": 6, "verbose": False, "coarse": 60, "guided": 3}
 
 # Ipopt's initial barrier parameter for a start that is already near a solution (the
 # resampled coarse solution): the default 0.1 first pushes the point away from it.
@@ -94,6 +96,12 @@ _WARM_MU_INIT = 1e-5
 # solution, and a larger barrier first pushes it back into the interior, which costs
 # iterations on the finest and most expensive grid (benchmarks/bench_nlp.py).
 _LIFT_MU_INIT = 1e-8
+
+# A point of the coarse grid is refined onto N (:func:`refine`) when its AESR is within
+# this fraction of the best coarse point's: the refinement adds about as much to points
+# of the same shape (about 2 % on the paper's scenario from 60 to 600 slots), so a point
+# further below does not overtake the best, and each refinement is a solve on N slots.
+_LIFT_WITHIN = 0.01
 
 # A re-solve of the local search (:func:`_polish`) starts from a converged point and its
 # multipliers: Ipopt takes both (``warm_start_init_point``) and pushes them off their
@@ -150,14 +158,17 @@ class NLPParams:
         return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
 
 
-def _bounds(sc: ScaledScenario, s_ub=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """lbx, ubx, lbg, ubg of the NLP: (1b) as fixed ends, s in [0, min(1, s_ub)], (1a), (3a)."""
+def _bounds(sc: ScaledScenario, s_ub=None, s_lb=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """lbx, ubx, lbg, ubg of the NLP: (1b) as fixed ends, s in [max(0, s_lb), min(1, s_ub)],
+    (1a), (3a)."""
     s = sc.scenario
     N = s.N
     lbx = np.concatenate([np.full(2 * N, -np.inf), np.zeros(N)])
     ubx = np.concatenate([np.full(2 * N, np.inf), np.ones(N)])
     if s_ub is not None:
         ubx[2 * N:] = np.minimum(1.0, s_ub)
+    if s_lb is not None:
+        lbx[2 * N:] = np.maximum(0.0, s_lb)
     for k, (a, b) in enumerate(zip(sc.q_start, sc.q_end)):
         lbx[k * N] = ubx[k * N] = a
         lbx[k * N + N - 1] = ubx[k * N + N - 1] = b
@@ -179,36 +190,6 @@ def _unpack(sc: ScaledScenario, x) -> tuple[np.ndarray, np.ndarray]:
     q[0], q[-1] = sc.scenario.q_start, sc.scenario.q_end
     P = sc.scenario.p_max * np.clip(x[2 * N:], 0.0, 1.0) ** 2
     return q, P
-
-
-def _slot_functions(ca):
-    """One slot's bracket of (4) as CasADi functions of z = (x, y, s) and ``p``
-    (:class:`NLPParams`): the rate; the rate and its gradient in z; the upper triangle
-    of its Hessian in z as a 6-vector (xx, xy, yy, xs, ys, ss)."""
-    z = ca.SX.sym("z", 3)
-    p, par = NLPParams.symbols(ca)
-    x, y, s = z[0], z[1], z[2]
-    d2_b = (x - par.bob_x) ** 2 + (y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
-    d2_e = (x - par.eve_x) ** 2 + (y - par.eve_y) ** 2 + 1.0
-    g_b = par.gain * s**2 / d2_b  # eq. (5)
-    g_e = par.gain * s**2 / d2_e
-    # sqrt(gamma) = s sqrt(g) / d: smooth at s = 0 (see the module docstring)
-    root_b = s * ca.sqrt(par.gain) / ca.sqrt(d2_b)
-    root_e = s * ca.sqrt(par.gain) / ca.sqrt(d2_e)
-    rate = rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
-    hess, grad = ca.hessian(rate, z)
-    triu = ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1], hess[0, 2], hess[1, 2], hess[2, 2])
-    return (ca.Function("rate", [z, p], [rate]), ca.Function("rate_grad", [z, p], [rate, grad]),
-            ca.Function("rate_hess", [z, p], [triu]))
-
-
-def _sparse(ca, n_rows: int, n_cols: int, rows, cols, values):
-    """The MX matrix with entries ``values`` (an MX column, in the order of ``rows``,
-    ``cols``) at (rows, cols): one gather into CasADi's column-major order."""
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    order = np.lexsort((rows, cols))
-    pattern = ca.Sparsity.triplet(n_rows, n_cols, rows[order].tolist(), cols[order].tolist())
-    return ca.MX(pattern, values[order.tolist()])
 
 
 #: Up to this N the NLP is one SX graph of all slots (:func:`_sx_problem`): quick to
@@ -484,7 +465,7 @@ def _ipopt(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_t
 
 
 def _ipopt_duals(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None, fix_trajectory: bool = False,
-                 warm: bool | str = False, duals=None) -> tuple[StartResult, tuple | None]:
+                 warm: bool | str = False, duals=None, s_lb=None) -> tuple[StartResult, tuple | None]:
     """:func:`_ipopt`, and the multipliers (lam_x, lam_g) of the returned point (None
     when the solve raised). ``duals``: initial multipliers, e.g. those of the converged
     point (q0, P0) came from; Ipopt then starts from them with the warm barrier
@@ -493,7 +474,8 @@ def _ipopt_duals(scenario: Scenario, q0, P0, settings: IpoptSettings, s_ub=None,
     """
     sc = ScaledScenario(scenario)
     N = scenario.N
-    lbx, ubx, lbg, ubg = _bounds(sc, s_ub)
+    lbx, ubx, lbg, ubg = _bounds(sc, s_ub, s_lb)
+
     if fix_trajectory:
         z = sc.to_solver(q0)
         lbx[:N] = ubx[:N] = z[:, 0]
@@ -606,7 +588,24 @@ def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
     s <= 0 holds the slot down) are all <= 0, i.e. the objective does not rise in those
     slots at P = 0 (the dispersion slope; the usual case), so the forced point is a KKT
     point of the problem without the bound too.
+
+    Where the budget leaves room, the moves that switch slots on (:func:`_grow_moves`)
+    follow, and after each kept one the moves above again.
     """
+    best, moves, solves = _shrink_moves(scenario, best, fixed, settings)
+    while True:
+        grown, grow_moves, more = _grow_moves(scenario, best, fixed, settings)
+        solves += more
+        if not grow_moves:
+            return best, moves, solves
+        best, shrink_moves, more = _shrink_moves(scenario, grown, fixed, settings)
+        moves, solves = moves + grow_moves + shrink_moves, solves + more
+
+
+def _shrink_moves(scenario: Scenario, best: StartResult, fixed: bool,
+                  settings: IpoptSettings) -> tuple[StartResult, int, int]:
+    """The moves of :func:`_active_set_moves` that switch slots off, repeated while one
+    improves: (best point, moves kept, Ipopt solves)."""
     N = scenario.N
     moves = solves = 0
     duals = None
@@ -649,6 +648,67 @@ def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
         if not improved:
             break
     return best, moves, solves
+
+
+
+def _grow_moves(scenario: Scenario, best: StartResult, fixed: bool,
+                settings: IpoptSettings) -> tuple[StartResult, int, int]:
+    """The moves of :func:`_active_set_moves` the other way, while the budget (3a) has
+    room for one more slot at P_max: switch on the slot before the first and/or after
+    the last transmitting one. (best point, moves kept, Ipopt solves.)
+
+    Ipopt does not make these moves either (P = 0 is a KKT point of every slot). Where
+    the budget binds, a slot switched on takes power from the others, and the search
+    above, which switches slots off, is the one that helps. Where it does not (a weak
+    link: every transmitting slot at P_max, the rate positive only along part of the
+    path), the optimum transmits in as many slots as the trajectory can keep where the
+    rate is positive, and a local optimum that stops one slot short stays there.
+
+    A move: from ``best`` with P = P_max on the new slots, solve with P = P_max forced
+    there (s >= 1), then with the bound lifted; keep the better if it beats ``best``;
+    both ends together, then each alone; repeat while it improves. The second solve is
+    skipped when the forced slots' bound multipliers are >= 0 (the objective would rise
+    with more power there, so the bound s >= 1 does not hold them).
+    """
+    N, p_max = scenario.N, scenario.p_max
+    moves = solves = 0
+    while N * scenario.p_avg - float(np.sum(best.power)) >= p_max:
+        active = np.flatnonzero(best.power > 1e-6 * p_max)
+        if active.size == 0:
+            break
+        improved, tried = False, []
+        for ends in ((active[0] - 1, active[-1] + 1), (active[0] - 1,), (active[-1] + 1,)):
+            ends = sorted({int(k) for k in ends if 0 <= k < N})
+            if not ends or ends in tried:
+                continue
+            tried.append(ends)
+            s_lb = np.zeros(N)
+            s_lb[ends] = 1.0
+            P0 = best.power.copy()
+            P0[ends] = p_max
+            on, lam = _ipopt_duals(scenario, best.trajectory, P0, settings, None, fixed, warm=True, s_lb=s_lb)
+            solves += 1
+            cands = [on]
+            forced = 2 * N + np.asarray(ends)
+            if on.trajectory is not None and (lam is None or np.any(lam[0][forced] < 0.0)):
+                back_duals = None
+                if lam is not None:
+                    back_duals = (lam[0].copy(), lam[1])
+                    back_duals[0][forced] = 0.0
+                back, _ = _ipopt_duals(scenario, on.trajectory, on.power, settings, None, fixed,
+                                       warm=True, duals=back_duals)
+                solves += 1
+                cands.append(back)
+            cands = [r for r in cands if r.converged]
+            if cands and max(r.aesr for r in cands) > best.aesr * (1.0 + 1e-9):
+                cand = max(cands, key=lambda r: r.aesr)
+                log.debug("local search: slots %s on, AESR %.6f -> %.6f", ends, best.aesr, cand.aesr)
+                best, moves, improved = cand, moves + 1, True
+                break
+        if not improved:
+            break
+    return best, moves, solves
+
 
 
 def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptSettings,
@@ -700,38 +760,197 @@ def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptS
     return replace(start, **done, wall_time=wall, setup_time=0.0, info={**counts, **grid})
 
 
+# ----------------------------------------------------------------------------------
+# relaxation-guided starts: a scan of the slots' reachable sets
+# ----------------------------------------------------------------------------------
+#: The scan's powers, as fractions of P_max, and the points per axis of its grid over
+#: the region the UAV can reach.
+_SCAN_POWERS = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125)
+_SCAN_GRID = 48
+
+
+def _scan_points(scenario: Scenario) -> np.ndarray:
+    """Candidate positions [m], (M, 2): a grid over the ellipse |q - q_start| + |q - q_end|
+    <= (N - 1) v_max dt that holds every reachable point, each slot's point nearest Bob
+    in its reachable set (alternating projections onto the two discs below), and Bob."""
+    s, N = scenario, scenario.N
+    qs, qe, bob = (np.asarray(v, dtype=float) for v in (s.q_start, s.q_end, s.bob))
+    half = 0.5 * float(np.linalg.norm(qe - qs))
+    a = 0.5 * (N - 1) * s.step
+    e1 = (qe - qs) / (2.0 * half) if half > 0 else np.array([1.0, 0.0])
+    e2 = np.array([-e1[1], e1[0]])
+    u = np.linspace(-1.0, 1.0, _SCAN_GRID)
+    U, V = (m.ravel() for m in np.meshgrid(u, u))
+    inside = U**2 + V**2 <= 1.0
+    grid = 0.5 * (qs + qe) + a * U[inside, None] * e1 + np.sqrt(max(a * a - half * half, 0.0)) * V[inside, None] * e2
+    k = np.arange(N)
+    w = np.tile(bob, (N, 1))
+    for _ in range(50):
+        for centre, radius in ((qs, k * s.step), (qe, (N - 1 - k) * s.step)):
+            d = np.linalg.norm(w - centre, axis=1)
+            far = d > radius
+            w[far] = centre + (w[far] - centre) * (radius[far] / d[far])[:, None]
+    return np.vstack([grid, w, bob])
+
+
+def _reachable_scan(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where a positive rate is possible, and how much: for each slot k, the best
+    bracket of (4) over the scan's points inside k's reachable set S_k (the disc of
+    radius k v_max dt around q_start intersected with that of radius (N-1-k) v_max dt
+    around q_end) and the scan's powers, and the point that reaches it.
+
+    Returns (points (M, 2) [m], their best bracket over the powers (M,), the best
+    bracket per slot (N,; -inf where no point of the scan is reachable), the index of
+    its point per slot (N,; -1 there)). Exact model, numpy only: a few thousand
+    evaluations of (4).
+    """
+    s, N = scenario, scenario.N
+    pts = _scan_points(s)
+    d_b2, d_e2 = distances_sq(s, pts)
+    c_b, c_e = dispersion_coefficients(s)
+    best = np.full(len(pts), -np.inf)
+    for f in _SCAN_POWERS:
+        P = f * s.p_max
+        best = np.maximum(best, rate_bracket(s.xi0 * P / d_b2, s.xi0 * P / d_e2, c_b, c_e))
+    # point i lies in S_k for k in [first_i, last_i]
+    first = np.ceil(np.linalg.norm(pts - np.asarray(s.q_start), axis=1) / s.step - 1e-9).astype(int)
+    last = np.floor(N - 1 - np.linalg.norm(pts - np.asarray(s.q_end), axis=1) / s.step + 1e-9).astype(int)
+    slot_rate, slot_point = np.full(N, -np.inf), np.full(N, -1)
+    for i in np.argsort(-best):  # best first: a slot takes the first point that reaches it
+        if best[i] <= 0.0:
+            break
+        lo, hi = max(first[i], 0), min(last[i], N - 1)
+        if lo <= hi:
+            free = slot_point[lo:hi + 1] < 0
+            slot_point[lo:hi + 1][free] = i
+            slot_rate[lo:hi + 1][free] = best[i]
+    return pts, best, slot_rate, slot_point
+
+
+def _guided_designs(scenario: Scenario, count: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Up to ``count`` feasible designs (kind, trajectory [m], power [W]) with a positive
+    AESR, built from :func:`_reachable_scan`: fly to the reachable point of best rate
+    and hover there (:func:`nlpsec.trajectories.fly_hover_fly`), and via-point designs
+    through the best point of the best slot and of the middle slot among those with a
+    positive rate (:func:`nlpsec.primal.via_point_design`), each with the budget spent
+    at P_max on the slots of best positive rate (:func:`nlpsec.primal.budget_power`).
+    Empty when no scanned point has a positive rate (then the optimum is 0 or hides
+    between the scan's points, which the bound of the global backend settles)."""
+    pts, _, slot_rate, slot_point = _reachable_scan(scenario)
+    positive = np.flatnonzero(slot_rate > 0.0)
+    if count <= 0 or positive.size == 0:
+        return []
+    top = int(positive[np.argmax(slot_rate[positive])])
+    mid = int(positive[positive.size // 2])
+    out, seen = [], []
+    q = trajectories.fly_hover_fly(scenario, pts[slot_point[top]])
+    for kind, design in (("guided:hover", (q, budget_power(scenario, q))),
+                         ("guided:via-best-slot", via_point_design(scenario, top, pts[slot_point[top]])),
+                         ("guided:via-middle-slot", via_point_design(scenario, mid, pts[slot_point[mid]]))):
+        if design is None or len(out) >= count or any(np.array_equal(design[0], q0) for q0 in seen):
+            continue
+        q, P = design
+        if check_feasible(scenario, q, P).ok and exact_aesr(scenario, q, P) > 0.0:
+            out.append((kind, q, P))
+            seen.append(q)
+    return out
+
+
+@dataclass(frozen=True)
+class _GuidedTask:
+    scenario: Scenario
+    kind: str
+    trajectory: np.ndarray
+    power: np.ndarray
+    fixed: bool
+    settings: IpoptSettings
+
+
+def _guided_task(task: _GuidedTask) -> StartResult:
+    """Ipopt from a guided design, with the warm barrier as for a user's init: from the
+    default barrier Ipopt pushes the slots at P = 0 into the interior and can switch
+    every slot off."""
+    r = _ipopt(task.scenario, task.trajectory, task.power, task.settings, fix_trajectory=task.fixed, warm=True)
+    return replace(r, kind=task.kind)
+
+
+def _guided(scenario: Scenario, results, fixed: bool, options: dict, settings: IpoptSettings,
+            workers) -> list[StartResult]:
+    """The relaxation-guided starts of :func:`refine` (trajectory free only: they are
+    trajectories through the reachable sets): the designs of :func:`_guided_designs`,
+    on the coarse grid where the starts run there, each solved by Ipopt (on the pool).
+    Returns the solved points and the designs themselves (status ``inaccurate``: a
+    candidate that no solver point beat), on N slots (:func:`_onto` from the coarse
+    grid)."""
+    if options["guided"] <= 0 or fixed:
+        return []
+    small = _coarse_scenario(scenario, options["coarse"], fixed)
+    grid = small or scenario
+    designs = _guided_designs(grid, options["guided"])
+    if not designs:
+        return []
+    tasks = [_GuidedTask(grid, kind, q, P, fixed, settings) for kind, q, P in designs]
+    out = [replace(r, index=-1) for r in multistart.run_all(_guided_task, tasks, workers)]
+    if any(r.converged for r in [*results, *out]):
+        # as multistart does with the init: the design itself is a candidate, labelled
+        # "inaccurate" (a feasible point, not a solver's); only beside a converged point,
+        # so that a run in which no solver converged does not report success
+        out += [StartResult(index=-1, seed=0, kind=f"{kind}-design", status="inaccurate",
+                            message="a relaxation-guided design itself: no solver point was better", aesr=None,
+                            wall_time=0.0, trajectory=q, power=P) for kind, q, P in designs]
+    return [_onto(scenario, r) if small is not None else r for r in out]
+
+
 def refine(scenario: Scenario, results, fixed: bool, options: dict, workers) -> tuple[list, dict]:
-    """The local search of :func:`_polish` from the best ``options["polish"]`` distinct
-    local optima among the converged starts (on the pool), then, where the starts and
-    the search ran on the coarse grid, each distinct resulting point refined onto N
-    (:func:`_lift`, on the pool): the only N-slot solves of the run. With ``polish=0``
-    the best start alone is refined onto N. Returns (refined results, counts)."""
-    converged = sorted((r for r in results if r.converged), key=lambda r: -r.aesr)
+    """More candidates from the starts' results; returns (refined results, counts).
+
+    1. The relaxation-guided starts (:func:`_guided`, ``options["guided"]`` designs).
+    2. The local search of :func:`_polish` from the best ``options["polish"]`` distinct
+       local optima among the converged starts, and from the best guided point when it
+       is none of those (on the pool).
+    3. Where the starts and the search ran on the coarse grid, each distinct resulting
+       point refined onto N (:func:`_lift`, on the pool): the only N-slot solves of the
+       run. With ``polish=0`` the best start alone is refined onto N.
+    """
+    settings = IpoptSettings.of(options["ipopt"], options["verbose"])
+    guided = _guided(scenario, results, fixed, options, settings, workers)
+    distinct = lambda r, others: all(abs(r.aesr - x.aesr) > 1e-6 * x.aesr for x in others)  # noqa: E731
     reps: list[StartResult] = []
-    for r in converged:
-        if all(abs(r.aesr - x.aesr) > 1e-6 * x.aesr for x in reps):
+    for r in sorted((r for r in results if r.converged), key=lambda r: -r.aesr):
+        if distinct(r, reps):
             reps.append(r)
     N, coarse = scenario.N, options["coarse"]
     on_coarse = _coarse_scenario(scenario, coarse, fixed) is not None
     reps = reps[: max(options["polish"], 1) if on_coarse else options["polish"]]
+    solved = sorted((r for r in guided if r.converged and not r.kind.endswith("-design")), key=lambda r: -r.aesr)
+    if solved and options["polish"] > 0 and distinct(solved[0], reps):
+        reps.append(solved[0])  # beside the starts' optima, which are searched as without it
+    elif solved and on_coarse and (not reps or solved[0].aesr > reps[0].aesr):
+        reps = [solved[0]]  # polish=0: the one point refined onto N is the best of all
+
+    info = {"guided": sum(1 for r in guided if r.kind.endswith("-design"))} if options["guided"] and not fixed else {}
+
     if not reps:
-        return [], {}
-    settings = IpoptSettings.of(options["ipopt"], options["verbose"])
+        return guided, info
     tasks = [_PolishTask(scenario, r, fixed, settings, coarse, options["polish"] > 0) for r in reps]
     polished = multistart.run_all(_polish_task, tasks, workers)
-    info = {"polish_moves": sum(r.info["polish_moves"] for r in polished),
-            "polish_solves": sum(r.info["polish_solves"] for r in polished)}
+    info.update(polish_moves=sum(r.info["polish_moves"] for r in polished),
+                polish_solves=sum(r.info["polish_solves"] for r in polished))
     done, lifts = [], []
+    coarse_points = sorted(((r, start) for r, start in zip(polished, reps) if _grid(r, N) < N and r.aesr is not None),
+                           key=lambda rs: -rs[0].aesr)
     for r, start in zip(polished, reps):
         if _grid(r, N) == N:
             done.append(r)
-        elif r.aesr is not None and all(abs(r.aesr - x.point.aesr) > 1e-6 * x.point.aesr for x in lifts):
+    for r, start in coarse_points:
+        near_best = r.aesr >= (1.0 - _LIFT_WITHIN) * coarse_points[0][0].aesr and coarse_points[0][0].aesr > 0
+        if (not lifts or near_best) and all(abs(r.aesr - x.point.aesr) > 1e-6 * x.point.aesr for x in lifts):
             lifts.append(_LiftTask(scenario, r, start, settings, coarse))
     if lifts:
         done += multistart.run_all(_lift_task, lifts, workers)
         info["polish_solves"] += len(lifts) * len(_levels(N, coarse))
         info["lifted"] = len(lifts)
-    return done, info
+    return done + guided, info
 
 
 def solve(
@@ -770,13 +989,14 @@ def solve(
         ``ipopt`` (dict of Ipopt options over :data:`IPOPT_DEFAULTS`, e.g.
         ``{"max_iter": 100}`` Ipopt iterations per solve), ``polish`` (how many of the
         best distinct local optima get the active-set local search of :func:`_polish`,
-        default 6; 0 turns it off), ``coarse`` (when N > 2 * coarse, each start is first
-        solved on ``coarse`` slots and refined on N, see :func:`_ipopt_coarse_to_fine`,
-        and the local search makes its moves on ``coarse`` slots, see :func:`_polish`;
-        default 60, 0 turns both off), ``verbose`` (Ipopt prints).
+        default 6; 0 turns it off), ``coarse`` (when N > 2 * coarse, the starts and the
+        local search run on ``coarse`` slots and only the chosen points are refined onto
+        N, see the module docstring and :func:`refine`; default 60, 0 turns it off),
+        ``guided`` (how many relaxation-guided designs join the starts, see
+        :func:`_guided_designs`; default 3, 0 turns them off), ``verbose`` (Ipopt prints).
     """
     opts = merge_options("nlp", options, _DEFAULTS, starts)
-    for name in ("polish", "coarse"):
+    for name in ("polish", "coarse", "guided"):
         if isinstance(opts[name], bool) or not isinstance(opts[name], int) or opts[name] < 0:
             raise ValueError(f"{name} must be an integer >= 0, got {opts[name]!r}")
     if opts["coarse"] == 1:

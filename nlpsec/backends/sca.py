@@ -469,7 +469,7 @@ class _Cone:
             if self._solver is None:
                 self._solver = clarabel.DefaultSolver(self.P, c, self.A, b, self.cones(), self._settings())
             else:
-                self._solver.update(P=self.P, q=c, A=self.A, b=b)
+                self._solver.update(P=self.P.data, q=c, A=self.A.data, b=b)
             sol = self._solver.solve()
         except Exception as exc:  # noqa: BLE001  (a data error inside Clarabel: a status, as CVXPY does)
             self._solver = None

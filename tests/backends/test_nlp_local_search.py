@@ -4,6 +4,7 @@ grid for large N), the coarse-to-fine levels, and where ``solve`` runs its start
 import numpy as np
 import pytest
 
+import nlpsec
 from nlpsec import Scenario, parallel, solve
 from nlpsec.backends import nlp
 
@@ -18,7 +19,7 @@ def test_warm_local_search_reaches_the_cold_searchs_value(paper42):
     """One start (the SCA's local optimum, 0.817981) and the warm local search reach
     0.822444, the value the cold search reached (the 32-start reference), with one move
     kept and no re-solve with the bound lifted (the forced slots stay at P = 0)."""
-    sol = solve(paper42, starts=1, workers=1)
+    sol = solve(paper42, starts=1, workers=1, guided=0)
     assert_valid_solution(sol)
     assert sol.info["best_before_refine"] == pytest.approx(0.817981, abs=1e-6)
     assert sol.aesr == pytest.approx(REFERENCE["nlp"]["jtpo"]["T42_L400"], abs=ATOL)
@@ -120,7 +121,7 @@ def test_lift_falls_back_when_the_multipliers_fail(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(nlp, "_ipopt_duals", failing)
-    sol = solve(s, starts=1, workers=1, coarse=10, polish=0)
+    sol = solve(s, starts=1, workers=1, coarse=10, polish=0, guided=0)
     assert_valid_solution(sol)
     assert sol.success and sol.info["lifted"] == 1
     assert modes.count("lift") == 1  # the level on N slots, from the multipliers on 100
@@ -159,3 +160,76 @@ def test_pool_running_reflects_this_process_pool():
     assert parallel.pool_running()  # two workers, kept for the next call
     parallel.shutdown()
     assert not parallel.pool_running()
+
+
+# Random geometries of the harness's study (results/geometries/gap.json), T = 50-90 s:
+# 45 and 46 have a weak positive optimum (the global backend's certified designs:
+# 0.0061015139 and 0.0046240807) that the multi-start alone misses; 0 has none (Eve is
+# closer than Bob wherever the UAV can be).
+WEAK = {
+    45: Scenario(T=81.0, L=1000.0, bob=(-281.6, 298.0), eve=(88.9, -233.2), q_start=(518.8, 5.9), q_end=(268.6, 93.1)),
+    46: Scenario(T=50.0, L=400.0, bob=(-239.8, -320.6), eve=(351.5, -307.1), q_start=(38.5, -261.9),
+                 q_end=(68.0, 202.4)),
+    0: Scenario(T=90.0, L=100.0, bob=(525.5, 396.4), eve=(-309.1, -68.5), q_start=(-280.2, -390.4),
+                q_end=(-80.8, -9.9)),
+}
+
+
+def test_guided_starts_find_a_weak_link():
+    s = WEAK[45]
+    assert solve(s, starts=4, workers=1, guided=0).aesr == 0.0
+    designs = nlp._guided_designs(s, 3)
+    assert 1 <= len(designs) <= 3
+    for kind, q, P in designs:
+        assert kind.startswith("guided:") and nlpsec.check_feasible(s, q, P).ok and nlpsec.aesr(s, q, P) > 0.0
+    sol = solve(s, starts=4, workers=1)
+    assert_valid_solution(sol)
+    assert sol.success and sol.info["guided"] == len(designs)
+    assert sol.aesr >= 0.99 * 0.0061015139
+
+
+def test_grow_moves_switch_slots_on_where_the_budget_has_room():
+    """Ipopt from the guided hover design keeps 5 transmitting slots at P_max (the budget
+    allows 25); switching on the slots beside them reaches the certified design's 6."""
+    s = WEAK[46]
+    settings = nlp.IpoptSettings.of()
+    kind, q, P = nlp._guided_designs(s, 1)[0]
+    point = nlp._ipopt(s, q, P, settings, warm=True)
+    assert point.converged and np.sum(point.power > 1e-6 * s.p_max) == 5
+    grown, moves, solves = nlp._grow_moves(s, point, False, settings)
+    assert moves >= 1 and solves >= 2 and grown.aesr > point.aesr
+    sol = solve(s, starts=1, workers=1)
+    assert_valid_solution(sol)
+    assert sol.aesr >= 0.99 * 0.0046240807 and sol.active_slots.size == 6
+
+
+def test_grow_moves_stay_out_where_the_budget_binds(paper42):
+    """The paper's scenario spends its whole budget: no slot is switched on, and no
+    solve is spent trying."""
+    start = solve(paper42, starts=1, workers=1, polish=0, guided=0)
+    point = nlp._ipopt(paper42, start.trajectory, start.power, nlp.IpoptSettings.of())
+    grown, moves, solves = nlp._grow_moves(paper42, point, False, nlp.IpoptSettings.of())
+    assert (moves, solves) == (0, 0) and grown is point
+
+
+def test_no_guided_design_where_no_slot_has_a_positive_rate():
+    s = WEAK[0]
+    pts, best, slot_rate, slot_point = nlp._reachable_scan(s)
+    assert best[-1] > 0.0  # above Bob, which the UAV cannot reach
+    assert np.all(slot_rate == -np.inf) and np.all(slot_point == -1)
+    assert nlp._guided_designs(s, 3) == []
+    sol = solve(s, starts=2, workers=1)
+    assert sol.aesr == 0.0 and sol.info["guided"] == 0
+
+
+def test_no_guided_start_with_a_fixed_trajectory(paper42):
+    """POFT: the trajectory is given, so there is no reachable set to scan."""
+    sol = solve(paper42, scheme="poft", starts=1, workers=1)
+    assert_valid_solution(sol)
+    assert "guided" not in sol.info
+
+
+@pytest.mark.parametrize("value", [-1, 2.5, True])
+def test_bad_guided_option(paper42, value):
+    with pytest.raises(ValueError, match="guided"):
+        solve(paper42, starts=1, guided=value)
