@@ -46,6 +46,18 @@ so a run makes one N-slot solve per chosen point, not one per start. The starts 
 reported on N (their coarse point resampled, feasible, valued by the exact model) with
 ``info["grid_N"]``, the slot count they were solved on; see :func:`run_start`.
 
+Starts and local search
+-----------------------
+Besides the multi-start's own starts, :func:`refine` adds relaxation-guided starts
+(``guided``, default 3): a scan of the slots' reachable sets with the exact model finds
+where a positive rate is possible, and designs that fly there and spend the budget on
+the slots of best rate (:func:`_guided_designs`) are solved like the others. On weak
+links (a positive rate only near one stretch of the path) random starts often converge
+to the all-off design, which is a KKT point of (7) for every geometry; these do not.
+The local search (:func:`_polish`) switches transmitting slots off at the ends of the
+active set and, while the budget has room for another slot at P_max, switches the
+neighbouring slots on.
+
 Multi-start, ``init`` and the choice of the best point are :mod:`nlpsec.multistart`'s;
 this module solves one start (:func:`run_start`) and refines (:func:`refine`).
 """
@@ -199,11 +211,9 @@ def _unpack(sc: ScaledScenario, x) -> tuple[np.ndarray, np.ndarray]:
 _SX_UP_TO = 120
 
 
-def _sx_problem(ca, N: int) -> tuple[dict, dict]:
-    """(7) as one SX expression graph of all N slots; CasADi differentiates it
-    (gradient, Jacobian, Hessian of the Lagrangian). (nlp dict, extra nlpsol options)."""
-    X, Y, S = ca.SX.sym("x", N), ca.SX.sym("y", N), ca.SX.sym("s", N)
-    p, par = NLPParams.symbols(ca)
+def _rate_expr(ca, X, Y, S, par: NLPParams):
+    """The bracket of (4) at positions (X, Y) and s = S (CasADi SX, one slot or a vector
+    of slots), parameters ``par`` (:meth:`NLPParams.symbols`)."""
     d2_b = (X - par.bob_x) ** 2 + (Y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
     d2_e = (X - par.eve_x) ** 2 + (Y - par.eve_y) ** 2 + 1.0
     g_b = par.gain * S**2 / d2_b  # eq. (5)
@@ -211,8 +221,15 @@ def _sx_problem(ca, N: int) -> tuple[dict, dict]:
     # sqrt(gamma) = s sqrt(g) / d: smooth at s = 0 (see the module docstring)
     root_b = S * ca.sqrt(par.gain) / ca.sqrt(d2_b)
     root_e = S * ca.sqrt(par.gain) / ca.sqrt(d2_e)
-    rate = rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
-    f = -ca.sum1(rate) / N
+    return rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
+
+
+def _sx_problem(ca, N: int) -> tuple[dict, dict]:
+    """(7) as one SX expression graph of all N slots; CasADi differentiates it
+    (gradient, Jacobian, Hessian of the Lagrangian). (nlp dict, extra nlpsol options)."""
+    X, Y, S = ca.SX.sym("x", N), ca.SX.sym("y", N), ca.SX.sym("s", N)
+    p, par = NLPParams.symbols(ca)
+    f = -ca.sum1(_rate_expr(ca, X, Y, S, par)) / N
     # (1a) as (|dq|^2 / step^2 - 1) * step / H <= 0: its gradient is O(1) for any step
     speed = (((X[1:] - X[:-1]) ** 2 + (Y[1:] - Y[:-1]) ** 2) * par.inv_step2 - 1.0) / ca.sqrt(par.inv_step2)
     avg_power = ca.sum1(S**2) / N  # (3a)
@@ -226,14 +243,7 @@ def _slot_functions(ca):
     (xx, xy, yy, xs, ys, ss)."""
     z = ca.SX.sym("z", 3)
     p, par = NLPParams.symbols(ca)
-    x, y, s = z[0], z[1], z[2]
-    d2_b = (x - par.bob_x) ** 2 + (y - par.bob_y) ** 2 + 1.0  # eq. (2), in units of H^2
-    d2_e = (x - par.eve_x) ** 2 + (y - par.eve_y) ** 2 + 1.0
-    g_b = par.gain * s**2 / d2_b  # eq. (5)
-    g_e = par.gain * s**2 / d2_e
-    root_b = s * ca.sqrt(par.gain) / ca.sqrt(d2_b)
-    root_e = s * ca.sqrt(par.gain) / ca.sqrt(d2_e)
-    rate = rate_bracket_expr(g_b, g_e, par.c_b, par.c_e, root_b, root_e, xp=ca)  # eq. (4)
+    rate = _rate_expr(ca, z[0], z[1], z[2], par)
     hess, grad = ca.hessian(rate, z)
     triu = ca.vertcat(hess[0, 0], hess[0, 1], hess[1, 1], hess[0, 2], hess[1, 2], hess[2, 2])
     return (ca.Function("rate", [z, p], [rate]), ca.Function("rate_grad", [z, p], [rate, grad]),
@@ -602,7 +612,19 @@ def _active_set_moves(scenario: Scenario, best: StartResult, fixed: bool,
         moves, solves = moves + grow_moves + shrink_moves, solves + more
 
 
+def _released(scenario: Scenario, point: StartResult, lam, forced, fixed: bool,
+              settings: IpoptSettings) -> tuple[StartResult, tuple | None]:
+    """A move's second solve: from its forced ``point`` and multipliers ``lam`` (those of
+    the bounds on the ``forced`` variables set to 0), with the bounds lifted."""
+    duals = None
+    if lam is not None:
+        duals = (lam[0].copy(), lam[1])
+        duals[0][forced] = 0.0
+    return _ipopt_duals(scenario, point.trajectory, point.power, settings, None, fixed, warm=True, duals=duals)
+
+
 def _shrink_moves(scenario: Scenario, best: StartResult, fixed: bool,
+
                   settings: IpoptSettings) -> tuple[StartResult, int, int]:
     """The moves of :func:`_active_set_moves` that switch slots off, repeated while one
     improves: (best point, moves kept, Ipopt solves)."""
@@ -625,12 +647,7 @@ def _shrink_moves(scenario: Scenario, best: StartResult, fixed: bool,
                 continue
             cands = [off]
             if lam is None or np.any(lam[0][forced] > 0.0):
-                back_duals = None
-                if lam is not None:
-                    back_duals = (lam[0].copy(), lam[1])
-                    back_duals[0][forced] = 0.0
-                back, back_lam = _ipopt_duals(scenario, off.trajectory, off.power, settings, None, fixed,
-                                              warm=True, duals=back_duals)
+                back, back_lam = _released(scenario, off, lam, forced, fixed, settings)
                 solves += 1
                 cands.append(back)
             cands = [r for r in cands if r.converged]
@@ -691,14 +708,8 @@ def _grow_moves(scenario: Scenario, best: StartResult, fixed: bool,
             cands = [on]
             forced = 2 * N + np.asarray(ends)
             if on.trajectory is not None and (lam is None or np.any(lam[0][forced] < 0.0)):
-                back_duals = None
-                if lam is not None:
-                    back_duals = (lam[0].copy(), lam[1])
-                    back_duals[0][forced] = 0.0
-                back, _ = _ipopt_duals(scenario, on.trajectory, on.power, settings, None, fixed,
-                                       warm=True, duals=back_duals)
+                cands.append(_released(scenario, on, lam, forced, fixed, settings)[0])
                 solves += 1
-                cands.append(back)
             cands = [r for r in cands if r.converged]
             if cands and max(r.aesr for r in cands) > best.aesr * (1.0 + 1e-9):
                 cand = max(cands, key=lambda r: r.aesr)
@@ -713,13 +724,16 @@ def _grow_moves(scenario: Scenario, best: StartResult, fixed: bool,
 
 def _polish(scenario: Scenario, best: StartResult, fixed: bool, settings: IpoptSettings,
             coarse: int = 0, moves_on: bool = True) -> StartResult:
-    """Escape a local optimum by switching off the first and/or last transmitting slot.
+    """Escape a local optimum by switching off the first and/or last transmitting slot
+    (and, where the budget has room, switching on the slots beside them).
 
     Ipopt keeps the active set it converged to (P = 0 is a KKT point because of the
     dispersion slope). Move: bound P = 0 on the first and last active slot, re-solve,
     lift the bound and re-solve from there; keep the result if it is feasible and
     better; try both ends together, then each end alone; repeat while it improves
-    (:func:`_active_set_moves`, every re-solve warm-started). ``moves_on=False`` makes
+    (:func:`_active_set_moves`, every re-solve warm-started; the moves that switch
+    slots on are :func:`_grow_moves`). ``moves_on=False`` makes
+
     no move (what is left is the coarse re-solve below: the refinement of a start
     solved on the coarse grid).
 
