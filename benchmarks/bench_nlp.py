@@ -1,7 +1,7 @@
 """Benchmark of the NLP backend at fine time steps, old code against new in one run.
 
     python benchmarks/bench_nlp.py --old OLD_TREE [--repeat 3] [--dt 0.1 0.05 0.02 0.01]
-                                   [--regression] [--out FILE]
+                                   [--regression] [--geometries results/geometries/gap.json] [--out FILE]
     python benchmarks/bench_nlp.py --pool [--repeat 3]
 
 Default (``--old``): ``solve(Scenario.paper(T=60, dt=dt), backend="nlp", starts=1)`` for
@@ -15,7 +15,11 @@ each tree. The targets: new N = 6000 within 10 times new N = 600 (one start, sec
 call; the first call is reported too), and an AESR at dt = 0.05, 0.02, 0.01 at least
 the old one. ``--regression`` also solves the regression cases
 (tests/regression_values.json: the paper scenario, every scheme, 32 starts, seed 0) in
-both trees and compares the NLP's values to the last bit. Writes
+both trees and compares the NLP's values to the last bit. ``--geometries FILE`` (a
+harness study with the global backend, e.g. results/geometries/gap.json) solves each of
+its random geometries whose certified upper bound is above 1e-4 with the NLP's defaults
+(32 starts, seed 0, one process per tree) and counts where it is within 1 % of the
+global backend's certified design and where it returns 0. Writes
 ``benchmarks/results/nlp.json`` (or ``--out``) with the machine, date, commit and command.
 
 The cases only use the public ``nlpsec.solve``, so any version of the package runs them.
@@ -68,6 +72,24 @@ for key in sorted(doc["values"]):
         sol = nlpsec.solve(nlpsec.Scenario.paper(T=float(T), L=float(L)), backend="nlp", scheme=scheme,
                            starts=doc["starts"], seed=doc["seed"])
         out[key] = repr(sol.aesr)
+print(json.dumps(out))
+"""
+
+
+# the positive-optimum geometries of a harness study, the NLP's defaults
+_GEOMETRIES = """
+import json, pathlib, time
+import nlpsec
+doc = json.loads(pathlib.Path({path!r}).read_text())
+out = []
+for g in doc["geometries"]:
+    rows = {{r["backend"]: r for r in g["rows"]}}
+    if "global" not in rows or not (rows["global"]["upper_bound"] or 0.0) > 1e-4:
+        continue
+    t = time.perf_counter()
+    sol = nlpsec.solve(nlpsec.Scenario.from_dict(g["scenario"]), backend="nlp", seed=0, workers=1)
+    out.append({{"key": g["key"], "aesr": sol.aesr, "seconds": time.perf_counter() - t,
+                 "certified": rows["global"]["aesr"], "upper_bound": rows["global"]["upper_bound"]}})
 print(json.dumps(out))
 """
 
@@ -145,6 +167,22 @@ def regression(old: pathlib.Path) -> dict:
             "values": values["new"]}
 
 
+def geometries(old: pathlib.Path, path: pathlib.Path) -> dict:
+    rows = {side: _child(tree, _GEOMETRIES.format(path=str(path.resolve())))
+            for side, tree in (("old", old), ("new", HERE))}
+    summary = {}
+    for side, rs in rows.items():
+        summary[side] = {"cases": len(rs), "within_1pct": sum(r["aesr"] >= 0.99 * r["certified"] for r in rs),
+                         "zero": sum(r["aesr"] <= 0.0 for r in rs), "seconds": sum(r["seconds"] for r in rs)}
+    print(f"\n{path}: the NLP (defaults: 32 starts, seed 0) on the {summary['new']['cases']} geometries with a "
+          "certified bound above 1e-4")
+    print("| code | within 1 % of the certified design | returns 0 | total time [s] |")
+    print("|---|---|---|---|")
+    for side, m in summary.items():
+        print(f"| {side} | {m['within_1pct']} / {m['cases']} | {m['zero']} | {m['seconds']:.1f} |")
+    return {"file": str(path), "summary": summary, "rows": rows}
+
+
 def pool_costs(repeat: int) -> None:
     from nlpsec import Scenario, parallel, solve
 
@@ -183,6 +221,8 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=3, help="fresh processes per case and tree (default 3)")
     ap.add_argument("--dt", type=float, nargs="+", default=[0.1, 0.05, 0.02, 0.01], help="slot lengths [s], T = 60 s")
     ap.add_argument("--regression", action="store_true", help="also compare the regression cases' NLP values")
+    ap.add_argument("--geometries", type=pathlib.Path, default=None,
+                    help="a harness study with the global backend: the NLP on its positive geometries")
     ap.add_argument("--out", type=pathlib.Path, default=None, help="result file (default benchmarks/results/nlp.json)")
     ap.add_argument("--pool", action="store_true", help="measure the pool's start-up and the per-start cost")
     args = ap.parse_args(argv)
@@ -194,6 +234,8 @@ def main(argv=None) -> None:
     data = {"fine_steps": fine_steps(args.old.resolve(), args.dt, args.repeat)}
     if args.regression:
         data["regression"] = regression(args.old.resolve())
+    if args.geometries is not None:
+        data["geometries"] = geometries(args.old.resolve(), args.geometries)
     print(f"\nwritten: {write('nlp', data, argv, out=args.out)}")
 
 

@@ -670,31 +670,42 @@ def _shrink_moves(scenario: Scenario, best: StartResult, fixed: bool,
 
 def _grow_moves(scenario: Scenario, best: StartResult, fixed: bool,
                 settings: IpoptSettings) -> tuple[StartResult, int, int]:
-    """The moves of :func:`_active_set_moves` the other way, while the budget (3a) has
-    room for one more slot at P_max: switch on the slot before the first and/or after
-    the last transmitting one. (best point, moves kept, Ipopt solves.)
+    """The moves of :func:`_active_set_moves` the other way: switch on the slots off
+    between the first and the last transmitting one, and, while the budget (3a) has
+    room for one more slot at P_max, the slot before the first and/or after the last.
+    (best point, moves kept, Ipopt solves.)
 
     Ipopt does not make these moves either (P = 0 is a KKT point of every slot). Where
     the budget binds, a slot switched on takes power from the others, and the search
     above, which switches slots off, is the one that helps. Where it does not (a weak
     link: every transmitting slot at P_max, the rate positive only along part of the
     path), the optimum transmits in as many slots as the trajectory can keep where the
-    rate is positive, and a local optimum that stops one slot short stays there.
+    rate is positive, and a local optimum that stops one slot short stays there. A slot
+    off between transmitting ones is where the trajectory left the region of positive
+    rate and came back: switching it on (the budget then taken from the others) can
+    bring the path back in.
 
     A move: from ``best`` with P = P_max on the new slots, solve with P = P_max forced
     there (s >= 1), then with the bound lifted; keep the better if it beats ``best``;
-    both ends together, then each alone; repeat while it improves. The second solve is
+    the slots between first, then both ends together, then each alone; repeat while it
+    improves. The second solve is
+
     skipped when the forced slots' bound multipliers are >= 0 (the objective would rise
     with more power there, so the bound s >= 1 does not hold them).
     """
     N, p_max = scenario.N, scenario.p_max
     moves = solves = 0
-    while N * scenario.p_avg - float(np.sum(best.power)) >= p_max:
-        active = np.flatnonzero(best.power > 1e-6 * p_max)
+    while True:
+        on = best.power > 1e-6 * p_max
+        active = np.flatnonzero(on)
         if active.size == 0:
             break
+        holes = [int(k) for k in range(active[0], active[-1]) if not on[k]]
+        candidates = [tuple(holes)] if holes else []
+        if N * scenario.p_avg - float(np.sum(best.power)) >= p_max:
+            candidates += [(active[0] - 1, active[-1] + 1), (active[0] - 1,), (active[-1] + 1,)]
         improved, tried = False, []
-        for ends in ((active[0] - 1, active[-1] + 1), (active[0] - 1,), (active[-1] + 1,)):
+        for ends in candidates:
             ends = sorted({int(k) for k in ends if 0 <= k < N})
             if not ends or ends in tried:
                 continue

@@ -233,3 +233,22 @@ def test_no_guided_start_with_a_fixed_trajectory(paper42):
 def test_bad_guided_option(paper42, value):
     with pytest.raises(ValueError, match="guided"):
         solve(paper42, starts=1, guided=value)
+
+
+def test_grow_moves_fill_a_hole_where_the_budget_binds():
+    """A weak link whose budget pays 8 slots at P_max (p_avg 8.7 dB below p_max): Ipopt
+    from the best design with its last slot moved one slot on keeps the hole (slot 35
+    off, 36 on, 0.0052727); switching the hole on, its power taken from the others,
+    returns to the best design (0.0054855, the global backend's certified one)."""
+    s = Scenario(T=60.0, H=50.0, p_max_dbm=10.0, p_avg_dbm=1.28, L=1000.0, eps_bob=4.031e-05, eps_eve=0.001222,
+                 bob=(472.4, 198.9), eve=(66.0, 103.9), q_start=(109.1, -41.9), q_end=(450.6, -255.4))
+    sol = solve(s, starts=1, workers=1)
+    assert_valid_solution(sol)
+    assert sol.aesr >= 0.99 * 0.0054855 and list(sol.active_slots) == list(range(28, 36))
+    P = sol.power.copy()
+    P[35], P[36] = 0.0, s.p_max
+    settings = nlp.IpoptSettings.of()
+    holed = nlp._ipopt(s, sol.trajectory, P, settings, warm=True)
+    assert holed.converged and holed.power[35] < 1e-6 * s.p_max and holed.aesr < 0.99 * sol.aesr
+    filled, moves, _ = nlp._grow_moves(s, holed, False, settings)
+    assert moves >= 1 and filled.aesr == pytest.approx(sol.aesr, rel=1e-6)
