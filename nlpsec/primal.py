@@ -14,7 +14,7 @@ from .model import FEAS_TOL, check_feasible, secrecy_rates
 from .scenario import Scenario
 from .trajectories import along_polyline
 
-__all__ = ["via_point_design", "budget_power", "dual_pruned_power", "feasible_blend", "project_path"]
+__all__ = ["via_point_design", "budget_power", "priced_power", "dual_pruned_power", "feasible_blend", "project_path"]
 
 
 def via_point_design(scenario: Scenario, k: int, point) -> tuple[np.ndarray, np.ndarray] | None:
@@ -63,6 +63,38 @@ def budget_power(scenario: Scenario, trajectory) -> np.ndarray:
         P[n] = min(s.p_max, budget)
         budget -= P[n]
     return P
+
+
+def priced_power(scenario: Scenario, trajectory, lam: float, points: int = 401) -> np.ndarray:
+    """Powers [W] for a fixed trajectory at the price ``lam`` [1/W] of the budget (3a):
+    each slot's power maximises its bracket of (4) less λP over ``points`` powers in
+    [0, P_max] (0 where no power earns more than it costs), the relaxation's own
+    allocation; where that spends more than the budget N P_bar, the slots that earn least
+    per watt are switched off, the last one kept at what is left. Feasible for (3a),
+    (3b) by construction.
+
+    Why: the NLP and :func:`budget_power` put P_max or Ipopt's powers where a weak link
+    earns most at a lower power in more slots, or in fewer; the dual's ranking is what
+    the bound itself pays for."""
+    s = scenario
+    grid = np.linspace(0.0, s.p_max, points)
+    q = np.asarray(trajectory, float)
+    rate = np.stack([secrecy_rates(s, q, np.full(s.N, p), clip=False) for p in grid], axis=1)
+    value = rate - lam * grid[None, :]
+    k = np.argmax(value, axis=1)
+    P = np.where(value[np.arange(s.N), k] > 0.0, grid[k], 0.0)
+    budget = s.N * s.p_avg
+    if P.sum() > budget:
+        earned = rate[np.arange(s.N), k]
+        per_watt = np.where(P > 0, earned / np.where(P > 0, P, 1.0), -np.inf)
+        keep = np.zeros(s.N)
+        for n in np.argsort(-per_watt):
+            if P[n] <= 0 or budget <= 0:
+                break
+            keep[n] = min(P[n], budget)
+            budget -= keep[n]
+        P = keep
+    return np.minimum(P, s.p_max)
 
 
 def dual_pruned_power(scenario: Scenario, trajectory, power, lam: float) -> np.ndarray | None:

@@ -1,19 +1,18 @@
-"""Feasible designs from the relaxation (nlpsec.primal).
-
-A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
-"""
-
+"""Feasible designs from the relaxation (nlpsec.primal)."""
 
 import numpy as np
-from conftest import HIDDEN87
+from conftest import HIDDEN87, random_designs, scenarios
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+import nlpsec
 from nlpsec import Scenario, aesr, check_feasible, trajectories
-from nlpsec.primal import budget_power, project_path, via_point_design
+from nlpsec.primal import budget_power, priced_power, project_path, via_point_design
 
 
 def test_via_point_design_is_feasible_and_finds_the_hidden_positive_rate():
     s = Scenario.paper(**HIDDEN87)
-    # the issue's design: slot 41 at the reachable point nearest Bob, P_max there only
+    # slot 41 at the reachable point nearest Bob, P_max there only
     q, P = via_point_design(s, 41, (-64.30, -2.14))
     assert check_feasible(s, q, P).ok and np.all(P >= 0)
     assert aesr(s, q, P) > 0.0
@@ -44,3 +43,18 @@ def test_project_path_returns_the_nearest_feasible_trajectory():
     q = project_path(s, stretched)
     assert check_feasible(s, q, np.zeros(s.N)).ok
     assert np.max(np.abs(q - stretched)) < 0.01 * s.v_max * s.dt * s.N
+
+
+@settings(max_examples=30)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31), price=st.floats(0.0, 3.0))
+def test_priced_power_is_feasible_and_sends_only_where_the_price_pays(scenario, seed, price):
+    rng = np.random.default_rng(seed)
+    q, _ = next(random_designs(scenario, rng, 1))
+    lam = price * scenario.xi0 / scenario.H**2
+    P = priced_power(scenario, q, lam)
+    assert check_feasible(scenario, q, P).ok and np.all(P >= 0.0)
+    # without the budget's cut (P_bar = P_max), a slot that sends earns more than the
+    # price of its power
+    full = priced_power(scenario.replace(p_avg_dbm=scenario.p_max_dbm), q, lam)
+    sends = full > 0
+    assert np.all(nlpsec.secrecy_rates(scenario, q, full, clip=False)[sends] - lam * full[sends] > 0)

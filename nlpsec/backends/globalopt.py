@@ -53,7 +53,7 @@ from ..certificate import Certificate
 from ..model import FEAS_TOL, aesr as exact_aesr, check_feasible
 from ..multistart import check_run_arguments
 from ..parallel import auto_workers, default_workers
-from ..primal import budget_power, dual_pruned_power, feasible_blend, project_path, via_point_design
+from ..primal import budget_power, dual_pruned_power, feasible_blend, priced_power, project_path, via_point_design
 from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lambda_ceiling, split_allocations,
                      upper_bound)
 from ..relax.chain.refine import BYTES_PER_CELL, DP_WEIGHT
@@ -202,6 +202,15 @@ class _Run:
             r = self.ipopt_from(q, P)
             self.pool.consider(r.trajectory, r.power, how + " + ipopt")
 
+    def refine_path(self, q, lam: float, how: str) -> None:
+        """A trajectory with the budget's powers and with the powers priced at ``lam``
+        (:func:`nlpsec.primal.priced_power`) as candidates, and the NLP's design from the
+        better of the two."""
+        powers = [budget_power(self.scenario, q), priced_power(self.scenario, q, lam)]
+        values = [exact_aesr(self.scenario, q, P) for P in powers]
+        self.pool.consider(q, powers[1], how + ", priced power")
+        self.refine_from(q, powers[int(np.argmax(values))], how)
+
 
 def _nlp(scenario: Scenario, *, starts: int, seed: int, workers, init=None, callback=None) -> Solution:
     """The NLP backend on the joint problem (its ``workers`` as :func:`nlpsec.solve` picks them)."""
@@ -314,6 +323,10 @@ def _heuristics(run: _Run) -> None:
             pool.consider(r.trajectory, r.power, top.how + " + ipopt")
         if pool.value <= value0:
             break
+    # the relaxation's own allocation of the budget on the best trajectory, refined
+    if not run.closed() and bound.lam > 0:
+        top = pool.best
+        run.refine_path(top.trajectory, bound.lam, top.how + ", priced")
     # starts from the relaxation: the best slots' relaxed optima as via points
     pts = bound.slot_points
     if not run.closed() and pts is not None and run.opts["seeds"]:
@@ -359,6 +372,8 @@ def _chain(run: _Run, workers, feas_tol: float):
     inc0, q0 = pool.best.aesr, pool.best.trajectory
     lam = _chain_lambda(run, q0, feas_tol) if inc0 > 0 else run.bound.lam
     log.info("global: chain at λ = %.6g (the first bound's: %.6g)", lam, run.bound.lam)
+    if inc0 > 0 and lam > 0 and not run.closed():
+        run.refine_path(q0, lam, pool.best.how + ", priced at the chain's λ")
     # cells in frames along that trajectory's motion (thin along it, long across), valued
     # to CELL_TOL_SHARE of tol: their looseness adds at most that to the chain's value
     cap = None if budget.deadline is None else budget.deadline - budget.reserve()
@@ -395,7 +410,7 @@ def _chain(run: _Run, workers, feas_tol: float):
             if q is None:
                 q = feasible_blend(scenario, path, pool.best.trajectory)
             if q is not None:
-                run.refine_from(q, budget_power(scenario, q), "chain path")
+                run.refine_path(q, lam, "chain path")
         if state.reason != "work" or chain.rounds == rounds:
             break   # the chain is done (or not even one round fits): the bound so far stands
     return lam, state
