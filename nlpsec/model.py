@@ -2,16 +2,16 @@
 
 Symbols, per slot n = 1..N (arrays are 0-based here):
 
-=============  ===========================================  ====================
-symbol         meaning                                      eq.
-=============  ===========================================  ====================
-q[n]           UAV horizontal position [m], altitude H       (1)
-d_i[n]^2       ||q[n] - w_i||^2 + H^2 [m^2], i in {b, e}    (2)
-gamma_i[n]     xi0 P[n] / d_i[n]^2, SNR                       (5)
-V_i[n]         1 - (1 + gamma_i[n])^-2, channel dispersion    (6)
-R_s[n]         secrecy rate [bits/channel use]                (4)
-AESR           (1 - eps_bob) * mean_n R_s[n]                  objective of (7)
-=============  ===========================================  ====================
+==========  =================================================  ================
+symbol      meaning                                            eq.
+==========  =================================================  ================
+q[n]        UAV horizontal position [m], altitude H            (1)
+d_i[n]^2    squared distance from q[n] to w_i, plus H^2 [m^2]  (2)
+gamma_i[n]  xi0 P[n] / d_i[n]^2, SNR                           (5)
+V_i[n]      1 - (1 + gamma_i[n])^-2, channel dispersion        (6)
+R_s[n]      secrecy rate [bits/channel use]                    (4)
+AESR        (1 - eps_bob) * mean_n R_s[n]                      objective of (7)
+==========  =================================================  ================
 
 Every AESR reported by nlpsec comes from :func:`aesr`, with the ``[.]^+`` of (4),
 on a point that passed :func:`check_feasible`.
@@ -60,11 +60,11 @@ def dispersion_coefficients(scenario: Scenario) -> tuple[float, float]:
 def q_inverse(eps: float) -> float:
     """Q^-1(eps): the x with P(Z > x) = eps for a standard normal Z.
 
-    ``-scipy.special.ndtri(eps)``, which is what ``scipy.stats.norm.isf`` computes, bit
-    for bit, imported on first use: importing ``scipy.stats`` took 1.5 to 2 s, most of
-    ``import nlpsec`` and of every worker process's start-up, ``scipy.special`` about 0.5 s
-    more than numpy (issue 13). The standard library's ``NormalDist`` differs by 1 ulp
-    at eps = 1e-5, which moved one SCA regression value by 4e-6.
+    ``-scipy.special.ndtri(eps)``: the same number as ``scipy.stats.norm.isf(eps)``, bit
+    for bit, without importing ``scipy.stats``, which is slow to import and would be paid
+    by ``import nlpsec`` and by every worker process; ``scipy.special`` is imported on
+    first use. The standard library's ``NormalDist().inv_cdf`` is not used: it differs in
+    the last bit at eps = 1e-5, enough to move SCA results in their sixth digit.
     """
     from scipy.special import ndtri
 

@@ -29,8 +29,7 @@ Lifetime: the pool is started on first use and kept (workers keep their solver c
 and start-up, about 1 s to import CasADi, is paid once). A worker exits when its task
 pipe closes (at the parent's exit, :func:`shutdown`), when its lifeline closes (the
 parent died, even by SIGKILL: the watchdog exits as soon as it holds the interpreter
-lock; measured 0.06 s after a SIGKILL of a parent whose workers were in Ipopt), and on
-SIGTERM. Workers ignore SIGINT: Ctrl-C reaches the parent, whose
+lock, also while the worker is inside Ipopt), and on SIGTERM. Workers ignore SIGINT: Ctrl-C reaches the parent, whose
 ``KeyboardInterrupt`` kills the workers (SIGTERM, then SIGKILL after 2 s) before it
 propagates, so the next call starts a fresh pool. Any other exception raised in the
 parent while it waits (``compare.gap`` turns SIGTERM into one) does the same.
@@ -78,22 +77,18 @@ __all__ = ["TaskError", "PoolError", "default_workers", "auto_workers", "pool_ru
 log = logging.getLogger(__name__)
 
 #: :func:`auto_workers` runs a job in this process when starts x slots is below this and
-#: no pool is running yet. Measured by ``benchmarks/bench_nlp.py --pool`` (paper scenario,
-#: 2 shared cores, load 3 to 3.5, so rough): one start costs 0.39 to 0.55 ms per slot
-#: in this process (0.033 s at N = 60, 0.24 s at N = 600); a new 2-worker pool costs
-#: 0.83 to 0.91 s more than one already started (each worker imports nlpsec, CasADi and
-#: scipy.special and builds its own solvers; 4.1 s while ``import nlpsec`` imported
-#: scipy.stats). On 2 workers a job of W seconds then takes about 0.9 + W / 2 s, which
-#: beats W only for W > 1.8 s, i.e. 3300 to 4600 slot-starts; with the cores shared it
-#: pays later still (64 starts at N = 60 in a fresh process, load 3.5 to 4.5: 2.5 to 5.0 s
-#: in this process, 4.1 to 7.6 s on a new pool). Hence 4096: up to 68 starts at N = 60,
-#: 6 at N = 600.
+#: no pool is running yet. A start costs roughly a fixed time per slot, and a new pool
+#: costs a start-up of its own (each worker imports nlpsec and CasADi and builds its
+#: solvers); on 2 workers a job of W seconds then takes about start-up + W / 2, which
+#: beats W only when W exceeds twice the start-up. 4096 slot-starts (up to 68 starts at
+#: N = 60, 6 at N = 600) is that break-even on a 2-core machine with some margin for
+#: shared cores; ``python benchmarks/bench_nlp.py --pool`` measures the per-slot cost and
+#: the start-up on yours.
 IN_PROCESS_BELOW = 4096
 
-#: The same threshold when this process's pool is already running (no start-up to pay):
-#: 2 starts at N = 60 took 0.071 s on the started pool against 0.064 s here, so the pool
-#: costs about 0.04 s per call and pays for jobs above about 0.1 s (200 slot-starts at
-#: 0.5 ms); 512 leaves room for the shared cores (8 starts at N = 60 still run here).
+#: The same threshold when this process's pool is already running: no start-up to pay,
+#: only the traffic of sending tasks and results, so smaller jobs pay (8 starts at N = 60
+#: still run here).
 IN_PROCESS_BELOW_STARTED = 512
 
 # a worker that does not report ready in this time counts as a pool failure [s]

@@ -2,22 +2,22 @@
 
 Symbols (paper -> field):
 
-========================  ==============  =======================================
-paper                     field           unit
-========================  ==============  =======================================
-T                         ``T``           s, flight period
-delta_t                   ``dt``          s, slot length (N = T / dt slots)
-H                         ``H``           m, flight altitude
-V_max                     ``v_max``       m/s, maximum speed
-P_max                     ``p_max_dbm``   dBm, peak power (``p_max`` in W)
-P_bar                     ``p_avg_dbm``   dBm, average power (``p_avg`` in W)
-xi_0                      ``xi0_db``      dB re 1/W (``xi0`` linear, per W)
-L                         ``L``           channel uses, blocklength (inf allowed)
-varepsilon                ``eps_bob``     decoding error probability at Bob
-epsilon                   ``eps_eve``     information leakage at Eve
-w_b, w_e                  ``bob, eve``    m, horizontal positions (x, y)
-q_I, q_F                  ``q_start, q_end``  m, horizontal positions (x, y)
-========================  ==============  =======================================
+==========  ========================  ================================================
+paper       field                     unit and meaning
+==========  ========================  ================================================
+T           ``T``                     s, flight period
+delta_t     ``dt``                    s, slot length (N = T / dt slots)
+H           ``H``                     m, flight altitude
+V_max       ``v_max``                 m/s, maximum speed
+P_max       ``p_max_dbm``             dBm, peak power (``p_max`` in W)
+P_bar       ``p_avg_dbm``             dBm, average power (``p_avg`` in W)
+xi_0        ``xi0_db``                dB re 1/W (``xi0`` linear, per W)
+L           ``L``                     channel uses, blocklength (inf allowed)
+varepsilon  ``eps_bob``               decoding error probability at Bob
+epsilon     ``eps_eve``               information leakage at Eve
+w_b, w_e    ``bob``, ``eve``          m, horizontal positions (x, y) on the ground
+q_I, q_F    ``q_start``, ``q_end``    m, horizontal start and end positions (x, y)
+==========  ========================  ================================================
 
 The SNR convention is ``gamma = xi0 * P / d**2`` with ``P`` in W and ``d`` in m,
 eq. (5); ``xi0_db = 60`` means ``xi0 = 1e6`` per W.
