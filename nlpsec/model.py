@@ -2,16 +2,16 @@
 
 Symbols, per slot n = 1..N (arrays are 0-based here):
 
-==========  =================================================  ================
-symbol      meaning                                            eq.
-==========  =================================================  ================
-q[n]        UAV horizontal position [m], altitude H            (1)
-d_i[n]^2    squared distance from q[n] to w_i, plus H^2 [m^2]  (2)
-gamma_i[n]  xi0 P[n] / d_i[n]^2, SNR                           (5)
-V_i[n]      1 - (1 + gamma_i[n])^-2, channel dispersion        (6)
-R_s[n]      secrecy rate [bits/channel use]                    (4)
-AESR        (1 - eps_bob) * mean_n R_s[n]                      objective of (7)
-==========  =================================================  ================
+==========  =================================================  ==================
+symbol      meaning                                            equation
+==========  =================================================  ==================
+q[n]        UAV horizontal position [m], altitude H            eq. (1)
+d_i[n]^2    squared distance from q[n] to w_i, plus H^2 [m^2]  eq. (2)
+gamma_i[n]  xi0 P[n] / d_i[n]^2, SNR                           eq. (5)
+V_i[n]      1 - (1 + gamma_i[n])^-2, channel dispersion        eq. (6)
+R_s[n]      secrecy rate [bits/channel use]                    eq. (4)
+AESR        (1 - eps_bob) * mean_n R_s[n]                      eq. (7), objective
+==========  =================================================  ==================
 
 Every AESR reported by nlpsec comes from :func:`aesr`, with the ``[.]^+`` of (4),
 on a point that passed :func:`check_feasible`.

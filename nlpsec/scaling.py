@@ -5,14 +5,14 @@ distances D_i = |q - w_i|^2 + 1 >= 1, eq. (2) over H^2); power in units of P_max
 SNR of eq. (5) is gamma_i = g p / D_i with g = xi0 P_max / H^2. Ipopt and Clarabel then
 see numbers of order one (both scale their matrices, not the model).
 
-=============  =====================================================  ==========
-field          meaning                                                eq.
-=============  =====================================================  ==========
-bob, eve       w_b, w_e in solver units                               (2)
-gain           g = xi0 P_max / H^2                                    (5)
-c_b, c_e       Q^-1(eps_i) / (sqrt(L) ln 2), 0 for L = inf            (4)
-step           v_max dt / H, the longest move per slot                 (1a)
-=============  =====================================================  ==========
+========  ===========================================  ========
+field     meaning                                      equation
+========  ===========================================  ========
+bob, eve  w_b, w_e in solver units                     eq. (2)
+gain      g = xi0 P_max / H^2                          eq. (5)
+c_b, c_e  Q^-1(eps_i) / (sqrt(L) ln 2), 0 for L = inf  eq. (4)
+step      v_max dt / H, the longest move per slot      eq. (1a)
+========  ===========================================  ========
 """
 
 from __future__ import annotations

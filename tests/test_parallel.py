@@ -1,6 +1,7 @@
 """The worker pool from every entry point, and its three kinds of failure kept apart."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -13,14 +14,18 @@ from nlpsec.parallel import TaskError, run_tasks
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def _readme_example() -> str:
-    """The README's API example (the first Python block of its API section), as a user
-    saves it: no main guard. starts=32 becomes starts=2, workers=2 for speed; an
-    explicit workers >= 2 always uses the pool, and the last line proves it did."""
+    """The README's example (its first Python block) as a user saves it, no main guard, up
+    to its NLP solve: that solve gets ``starts=2, workers=2`` (an explicit workers >= 2
+    always uses the pool), and the last line proves it did."""
     text = open(os.path.join(ROOT, "README.md")).read()
-    block = text.split("## API", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
-    assert 'nlpsec.solve(s, backend="nlp", starts=32)' in block and "__main__" not in block
-    block = block.replace("starts=32)", "starts=2, workers=2)")
-    return block + 'print("AESR", repr(best.aesr), best.status)\nprint("POOL", len(nlpsec.parallel._POOL.workers))\n'
+    block = text.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "__main__" not in block
+    lines = block.splitlines()
+    nlp = next(i for i, line in enumerate(lines) if re.search(r'= nlpsec\.solve\(s, backend="nlp", starts=\d+\)', line))
+    name = lines[nlp].split("=", 1)[0].strip()
+    script = "\n".join(lines[:nlp + 1])
+    script = re.sub(r'backend="nlp", starts=\d+\)', 'backend="nlp", starts=2, workers=2)', script)
+    return script + f'\nprint("AESR", repr({name}.aesr), {name}.status)\nprint("POOL", len(nlpsec.parallel._POOL.workers))\n'
 
 
 SCRIPT = _readme_example()

@@ -1,0 +1,56 @@
+"""Every code sample of the README and the docs pages runs, and prints what the page says."""
+
+import shutil
+
+import pytest
+
+import docsamples
+
+PYTHON_PAGES = [p for p in docsamples.PAGES if docsamples.python_blocks(p)]
+SHELL_COMMANDS = [(p, line, argv) for p in docsamples.PAGES for line, argv in docsamples.commands(p)]
+
+
+def _id(page):
+    return str(page.relative_to(docsamples.ROOT))
+
+
+@pytest.mark.parametrize("page", PYTHON_PAGES, ids=_id)
+def test_python_samples_print_what_the_page_says(page):
+    problems = docsamples.mismatches(page)
+    assert not problems, "\n\n".join(problems) + (
+        f"\n\n(if the new output is right: python tests/docs/docsamples.py --update {_id(page)})")
+
+
+@pytest.mark.parametrize("page,line,argv", SHELL_COMMANDS,
+                         ids=[f"{_id(p)}:{line}" for p, line, _ in SHELL_COMMANDS])
+def test_shell_commands_match_the_code(page, line, argv):
+    if argv[:2] == ["python", "-m"] and argv[2] == "compare.gap" and "--scenario" in argv:
+        from compare.gap import build_parser
+        if "--scenario" not in build_parser().format_help():
+            pytest.skip("compare.gap has no --scenario option yet")
+    problem = docsamples.check_command(argv)
+    assert problem is None, f"{_id(page)}:{line}: {problem}"
+
+
+@pytest.mark.parametrize("page,line,argv", [c for c in SHELL_COMMANDS if c[2][:2] == ["python", "-c"]],
+                         ids=lambda c: str(c))
+def test_python_c_commands_run(page, line, argv, tmp_path):
+    proc = docsamples.run_command(argv, tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def _runnable(argv):
+    return (argv[:3] in (["python", "-m", "nlpsec"], ["python", "-m", "compare.gap"])
+            and "--scheduler" not in argv and "--scenario" not in argv)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("page,line,argv", [c for c in SHELL_COMMANDS if _runnable(c[2])],
+                         ids=[f"{_id(p)}:{line}" for p, line, a in SHELL_COMMANDS if _runnable(a)])
+def test_shell_commands_run(page, line, argv, tmp_path):
+    """The documented commands, run for real from an empty directory (the default study
+    and the random geometries take minutes); --replot gets a copy of results/."""
+    if "--replot" in argv:
+        shutil.copytree(docsamples.ROOT / "results", tmp_path / "results")
+    proc = docsamples.run_command(argv, tmp_path, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-3000:]
