@@ -27,7 +27,7 @@ for T in args.T:
     s = nlpsec.Scenario.paper(T=T, L=args.L)
     sca = nlpsec.solve(s, backend="sca")
     nlp = nlpsec.solve(s, backend="nlp", starts=args.starts)
-    opt = nlpsec.solve(s, backend="global", time_limit=args.time_limit, init=nlp)
+    opt = nlpsec.solve(s, backend="global", starts=args.starts, time_limit=args.time_limit, init=nlp)
     ub = opt.upper_bound
     gaps = [(ub - sol.aesr) / ub if ub > 0 else 0.0 for sol in (sca, nlp)]
     rows.append((T, *gaps))

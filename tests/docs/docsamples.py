@@ -115,6 +115,69 @@ def mismatches(path: Path) -> list[str]:
     return problems
 
 
+def _exec_pages(paths: list[str], out: str) -> None:
+    """In this process: each page's samples in a namespace and an empty directory of its
+    own, the stdout of each block captured; the results as JSON into ``out``. One process
+    for many pages pays the solvers' imports once."""
+    import contextlib
+    import io
+    import json
+    import traceback
+
+    results = {}
+    for path in paths:
+        printed, error = [], None
+        namespace = {"__name__": "__main__"}
+        with tempfile.TemporaryDirectory() as tmp:
+            here = os.getcwd()
+            os.chdir(tmp)
+            try:
+                for b in python_blocks(Path(path)):
+                    buf = io.StringIO()
+                    try:
+                        with contextlib.redirect_stdout(buf):
+                            exec(compile(b.text, f"{path}:{b.line}", "exec"), namespace)
+                    finally:
+                        printed.append(buf.getvalue())
+            except BaseException:  # noqa: BLE001 - reported as the page's failure
+                error = traceback.format_exc()
+            finally:
+                os.chdir(here)
+        results[path] = {"printed": printed, "error": error}
+    Path(out).write_text(json.dumps(results))
+
+
+def run_pages(paths: list[Path], timeout: float = 10 * TIMEOUT) -> dict:
+    """Every page's samples in one fresh process (see :func:`_exec_pages`): page ->
+    {"printed": [stdout of each block], "error": traceback or None}."""
+    import json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "results.json"
+        env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               "MPLBACKEND": "Agg"}
+        code = ("import sys; sys.path.insert(0, sys.argv[1]); import docsamples; "
+                "docsamples._exec_pages(sys.argv[3:], sys.argv[2])")
+        proc = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent), str(out),
+                               *map(str, paths)], cwd=tmp, env=env, capture_output=True, text=True,
+                              timeout=timeout)
+        if proc.returncode != 0 or not out.exists():
+            raise RuntimeError(f"the sample runner failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+        return json.loads(out.read_text())
+
+
+def page_mismatches(path: Path, result: dict) -> list[str]:
+    """What is wrong with one page's samples, given its result from :func:`run_pages`."""
+    if result["error"]:
+        return [f"{path.name}: the samples failed:\n{result['error'][-3000:]}"]
+    problems = []
+    for b, printed in zip(python_blocks(path), result["printed"]):
+        if b.output is not None and normalise(printed) != normalise(b.output.text):
+            problems.append(f"{path.name}:{b.line}: the sample prints\n{printed}\nbut the page says\n"
+                            f"{b.output.text}")
+    return problems
+
+
 def update(path: Path) -> int:
     """Rewrite the page's output blocks with what the samples print now; the count."""
     samples = python_blocks(path)

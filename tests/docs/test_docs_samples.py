@@ -6,7 +6,9 @@ import pytest
 
 import docsamples
 
-PYTHON_PAGES = [p for p in docsamples.PAGES if docsamples.python_blocks(p)]
+README = docsamples.ROOT / "README.md"
+#: The docs pages with samples; they run in one process, which pays the imports once.
+DOCS_PAGES = [p for p in docsamples.PAGES if p != README and docsamples.python_blocks(p)]
 SHELL_COMMANDS = [(p, line, argv) for p in docsamples.PAGES for line, argv in docsamples.commands(p)]
 
 
@@ -14,11 +16,19 @@ def _id(page):
     return str(page.relative_to(docsamples.ROOT))
 
 
-@pytest.mark.parametrize("page", PYTHON_PAGES, ids=_id)
-def test_python_samples_print_what_the_page_says(page):
-    problems = docsamples.mismatches(page)
+def test_readme_example_prints_what_the_readme_says():
+    """As the repository's hook runs it: a plain script in an empty directory."""
+    problems = docsamples.mismatches(README)
     assert not problems, "\n\n".join(problems) + (
-        f"\n\n(if the new output is right: python tests/docs/docsamples.py --update {_id(page)})")
+        "\n\n(if the new output is right: python tests/docs/docsamples.py --update README.md)")
+
+
+def test_docs_samples_print_what_the_pages_say():
+    assert DOCS_PAGES
+    results = docsamples.run_pages(DOCS_PAGES)
+    problems = [p for page in DOCS_PAGES for p in docsamples.page_mismatches(page, results[str(page)])]
+    assert not problems, "\n\n".join(problems) + (
+        "\n\n(if the new output is right: python tests/docs/docsamples.py --update PAGE)")
 
 
 @pytest.mark.parametrize("page,line,argv", SHELL_COMMANDS,

@@ -26,10 +26,12 @@ def test_every_example_is_tested():
                                                        "t_sweep_certificate.py"}
 
 
-def test_quick_start(tmp_path):
-    out = _run(tmp_path, EXAMPLES / "quick_start.py")
-    assert "certified upper bound" in out
-    assert "local_optimum" in out and "optimal" in out
+def test_quick_start_is_the_readme_example():
+    """Its run is the README's sample test (tests/docs/test_docs_samples.py)."""
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("```python\n", 1)[1].split("```", 1)[0]
+    code = (EXAMPLES / "quick_start.py").read_text()
+    assert code.split('"""', 2)[2].strip() == block.strip()
 
 
 def test_own_scenario_writes_a_file_the_cli_reads(tmp_path):
@@ -43,7 +45,7 @@ def test_own_scenario_writes_a_file_the_cli_reads(tmp_path):
 
 def test_t_sweep_short(tmp_path):
     """The sweep's machinery on one long flight (seconds); the full sweep is slow."""
-    out = _run(tmp_path, EXAMPLES / "t_sweep_certificate.py", "--T", "60", "--starts", "4",
+    out = _run(tmp_path, EXAMPLES / "t_sweep_certificate.py", "--T", "60", "--starts", "2",
                "--time-limit", "20", "--plot", "sweep.png")
     assert (tmp_path / "sweep.png").is_file()
     assert "optimal" in out
