@@ -97,7 +97,6 @@ suppress_warnings: list[str] = []
 # entry when its docstring is fixed; tests/docs/test_build.py fails on an entry that no
 # longer matches anything, so the list only shrinks.
 nlpsec_known_docstring_issues = [
-    ("nlpsec/bound.py:docstring of nlpsec.bound", "Unexpected indentation"),
     ("compare/report.py:docstring of compare.report", "Unexpected indentation"),
     ("compare/report.py:docstring of compare.report", "Block quote ends without a blank line"),
 ]

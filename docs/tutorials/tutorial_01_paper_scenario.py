@@ -79,6 +79,15 @@ print(f"global: AESR {opt.aesr:.5f}, bound {opt.upper_bound:.5f}, "
       f"certified gap {100 * opt.certified_gap:.3f} %, {opt.status}")
 
 # %%
+# ``Solution.certificate`` records what was certified and why the run stopped. When the
+# gap closes below ``tol`` with the first bound alone, ``stopped_by`` is ``"tol"`` and the
+# chain relaxation, which tightens the bound on short flights, runs no round.
+cert = opt.certificate
+print(f"certified: {cert.certified}, stopped by: {cert.stopped_by}, design from: {cert.best_from}, "
+      f"chain rounds: {cert.chain_rounds}")
+print(f"first bound {cert.first_bound:.5f} at multiplier lambda = {cert.lam:.3f} per W")
+
+# %%
 # The designs
 # -----------
 # The SCA and the NLP fly almost the same path (to a point near Bob on the side away

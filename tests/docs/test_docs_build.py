@@ -1,13 +1,14 @@
 """The documentation builds with warnings as errors, tutorials executed, and it has the
-pages a reader looks for."""
+pages a reader looks for.
+
+One test: the build writes generated pages into the source tree, so two builds must
+never run at once (pytest-xdist would run a module fixture once per worker)."""
 
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -16,24 +17,17 @@ DOCS = ROOT / "docs"
 GENERATED = (DOCS / "reference" / "generated", DOCS / "auto_tutorials")
 
 
-@pytest.fixture(scope="module")
-def html(tmp_path_factory):
+def _build(out):
     for path in GENERATED:
         shutil.rmtree(path, ignore_errors=True)
-    out = tmp_path_factory.mktemp("html")
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
                            str(DOCS), str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, f"the docs build failed or warned:\n{proc.stderr[-6000:]}"
-    return out
 
 
-def test_docs_build_without_warnings(html):
-    assert (html / "index.html").is_file()
-
-
-@pytest.mark.parametrize("page", [
+PAGES = [
     "auto_tutorials/tutorial_01_paper_scenario.html",
     "auto_tutorials/tutorial_02_own_geometry.html",
     "howto/own-scenario.html", "howto/paper-figures.html", "howto/save-load-warmstart.html",
@@ -42,19 +36,27 @@ def test_docs_build_without_warnings(html):
     "explanation/model.html", "explanation/algorithm1.html", "explanation/certified-bound.html",
     "explanation/global-backend.html", "explanation/equation-map.html",
     "performance.html", "changelog.html",
-])
-def test_page_exists(html, page):
-    assert (html / page).is_file()
+]
 
 
-def test_tutorial_ran_and_drew(html):
+def test_docs_build(tmp_path):
+    _build(tmp_path)
+    assert (tmp_path / "index.html").is_file()
+    missing = [page for page in PAGES if not (tmp_path / page).is_file()]
+    assert not missing, missing
+    _tutorial_ran_and_drew(tmp_path)
+    _api_follows_the_modules(tmp_path)
+    _cli_reference_is_the_parsers(tmp_path)
+
+
+def _tutorial_ran_and_drew(html):
     text = (html / "auto_tutorials/tutorial_01_paper_scenario.html").read_text()
     assert "certified gap" in text and "local_optimum" in text
     images = list((html / "_images").glob("sphx_glr_tutorial_01_*"))
     assert len(images) >= 3, images
 
 
-def test_api_follows_the_modules(html):
+def _api_follows_the_modules(html):
     """Every public module of the package has its page, whatever modules exist."""
     import pkgutil
 
@@ -66,7 +68,7 @@ def test_api_follows_the_modules(html):
     assert not missing, missing
 
 
-def test_cli_reference_is_the_parsers(html):
+def _cli_reference_is_the_parsers(html):
     from compare.gap import build_parser as gap_parser
     from nlpsec.cli import build_parser
 
