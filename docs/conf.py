@@ -2,7 +2,7 @@
 
 Build: ``python -m sphinx -W --keep-going -b html docs docs/_build/html`` from the
 repository's root (``pip install -e '.[docs]'`` first). The test suite builds the same way
-(``tests/docs/test_build.py``), so a warning fails the tests.
+(``tests/docs/test_docs_build.py``), so a warning fails the tests.
 """
 
 from __future__ import annotations
@@ -93,8 +93,8 @@ nitpicky = False
 suppress_warnings: list[str] = []
 
 # Docstrings that are not valid reStructuredText yet: (path, start of the message). Every
-# other warning fails the build (tests/docs/test_build.py builds with -W). Delete an
-# entry when its docstring is fixed; tests/docs/test_build.py fails on an entry that no
+# other warning fails the build (tests/docs/test_docs_build.py builds with -W). Delete an
+# entry when its docstring is fixed; tests/docs/test_docs_build.py fails on an entry that no
 # longer matches anything, so the list only shrinks.
 nlpsec_known_docstring_issues = [
     ("compare/report.py:docstring of compare.report", "Unexpected indentation"),
