@@ -106,7 +106,13 @@ def _minutes(seconds: float) -> str:
 
 def quickstart_markdown(path: Path = COMMANDS) -> str:
     """The README's sentences on what the two Quick start commands produce and how long
-    they took, from the measurement of ``docs/tools/time_commands.py``."""
+    they took, from the measurement of ``docs/tools/time_commands.py``; wrapped at 90."""
+    import textwrap
+
+    return textwrap.fill(" ".join(_quickstart_text(path).split()), 90, break_on_hyphens=False)
+
+
+def _quickstart_text(path: Path) -> str:
     what = ("The first runs the paper's study (T = 40 to 80 s, L = 100, 400 and 1000, every scheme, the\n"
             "SCA and the NLP, and the certified bound per case) and writes `results/`: `gap.md`,\n"
             "`gap.json`, `against_paper.md` and the figures. The second runs the test suite.")
@@ -115,11 +121,14 @@ def quickstart_markdown(path: Path = COMMANDS) -> str:
                 "`python docs/tools/time_commands.py`\nmeasures them.")
     doc = json.loads(Path(path).read_text())
     by_name = {c["name"]: c for c in doc["commands"]}
-    cores = (doc.get("machine") or {}).get("cpus", "?")
+    machine = doc.get("machine") or {}
+    # the 15-minute load average when the run ended covers the run
+    load = (machine.get("load_average_after") or machine.get("load_average") or [float("nan")] * 3)[-1]
     study, tests = by_name["quickstart-study"], by_name["quickstart-tests"]
-    return (what + f" In a fresh clone on {cores} cores, install\nincluded, they took about "
-            f"{_minutes(study['wall_time'])} and {_minutes(tests['wall_time'])} (`{COMMANDS.relative_to(ROOT)}`,\n"
-            "measured by `python docs/tools/time_commands.py`).")
+    return (what + f" In a fresh clone on {machine.get('cpus', '?')} cores, install\nincluded, they took "
+            f"about {_minutes(study['wall_time'])} and {_minutes(tests['wall_time'])} with a load average of "
+            f"{load:.1f} from other work\n(`{COMMANDS.relative_to(ROOT)}`, measured by "
+            "`python docs/tools/time_commands.py`; less on a quiet machine).")
 
 
 def statuses_markdown() -> str:

@@ -88,6 +88,7 @@ def main(argv=None) -> int:
                       capture_output=True, text=True).stdout.strip():
         print("note: the working tree has uncommitted changes; the clone measures HEAD", file=sys.stderr)
     before = machine()
+    started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     records = []
     with tempfile.TemporaryDirectory(prefix="nlpsec-time-") as tmp:
         clones = []
@@ -110,8 +111,9 @@ def main(argv=None) -> int:
     after = machine()
     doc = {
         "command": "python docs/tools/time_commands.py" + (" --figures" if args.figures else ""),
+        # load averages (1, 5, 15 min) when the runs started and when they ended
         "machine": {**before, "load_average_after": after["load_average"]},
-        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "date": started,
         "commit": commit,
         "commands": records,
     }
