@@ -1,11 +1,12 @@
 """A sweep over the flight period T with the certificate: how far the paper's SCA and the
 multi-start NLP are from the global optimum as the flight gets shorter.
 
-Run: ``python examples/t_sweep_certificate.py [--T 40 50 60] [--L 400] [--time-limit 60]
-[--plot sweep.png]``. Each T takes from a few seconds (long flights) to the time limit
-(short flights, where the UAV must turn before it reaches Bob): the default sweep takes
-minutes. Short flights may end with status ``time_limit``: the bound is then valid but
-looser, so the printed gaps are still guarantees.
+Run: ``python examples/t_sweep_certificate.py [--T 40 50 60] [--L 400] [--work-limit W]
+[--plot sweep.png]``. Each T takes from a few seconds (long flights) to the global
+backend's whole work budget (short flights, where the UAV must turn before it reaches
+Bob): the default sweep takes minutes. A short flight may end with status ``max_iter``
+(the budget was spent first): its bound is then valid but looser, so the printed gaps are
+still guarantees.
 """
 
 import argparse
@@ -17,7 +18,8 @@ ap.add_argument("--T", type=float, nargs="+", default=[30.0, 35.0, 40.0, 45.0, 5
                 help="flight periods [s]")
 ap.add_argument("--L", type=float, default=400.0, help="blocklength [channel uses]")
 ap.add_argument("--starts", type=int, default=16, help="NLP starts")
-ap.add_argument("--time-limit", type=float, default=60.0, help="the global backend's limit per T [s]")
+ap.add_argument("--work-limit", type=int, default=None,
+                help="the global backend's work budget per T (default: the backend's)")
 ap.add_argument("--plot", default=None, help="also draw the certified gaps into this file")
 args = ap.parse_args()
 
@@ -27,7 +29,8 @@ for T in args.T:
     s = nlpsec.Scenario.paper(T=T, L=args.L)
     sca = nlpsec.solve(s, backend="sca")
     nlp = nlpsec.solve(s, backend="nlp", starts=args.starts)
-    opt = nlpsec.solve(s, backend="global", starts=args.starts, time_limit=args.time_limit, init=nlp)
+    budget = {} if args.work_limit is None else {"work_limit": args.work_limit}
+    opt = nlpsec.solve(s, backend="global", starts=args.starts, init=nlp, **budget)
     ub = opt.upper_bound
     gaps = [(ub - sol.aesr) / ub if ub > 0 else 0.0 for sol in (sca, nlp)]
     rows.append((T, *gaps))

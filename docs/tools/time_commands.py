@@ -19,7 +19,6 @@ import argparse
 import datetime as dt
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -28,6 +27,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "benchmarks" / "results" / "commands.json"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from record import commit as git_commit, machine  # noqa: E402  (what every benchmark records)
 
 WHAT = {
     "quickstart-study": "the default study into results/ (tables, figures, the check against the paper)",
@@ -68,24 +70,14 @@ def timed(command: str, cwd: Path, log: Path) -> dict:
     return {"command": command, "wall_time": round(time.perf_counter() - t0, 1), "status": proc.returncode}
 
 
-def machine() -> dict:
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cpus = os.cpu_count()
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": cpus, "python": platform.python_version(), "load_average": list(os.getloadavg())}
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--figures", action="store_true", help="also time the harness's other documented commands")
     ap.add_argument("--out", type=Path, default=OUT, help=f"the result file (default: {OUT.relative_to(ROOT)})")
     args = ap.parse_args(argv)
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                            check=True).stdout.strip()
-    if subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                      capture_output=True, text=True).stdout.strip():
+    commit = git_commit()
+    if commit and commit.endswith("+dirty"):
+        commit = commit.removesuffix("+dirty")
         print("note: the working tree has uncommitted changes; the clone measures HEAD", file=sys.stderr)
     before = machine()
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")

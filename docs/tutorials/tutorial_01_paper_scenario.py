@@ -66,15 +66,15 @@ print(f"the NLP's design is {100 * (nlp.aesr / sca.aesr - 1):.2f} % better than 
 # Both designs are local optima. :func:`nlpsec.upper_bound` bounds what *any* feasible
 # design can reach, so (bound - AESR) / bound is a guaranteed distance from the global
 # optimum: the *certified gap*. The global backend computes that bound, searches for a
-# design and stops when the gap is below ``tol`` (status ``optimal``) or the time
-# limit is spent (status ``time_limit``, with the best design and bound found); it
-# takes a bound already computed as ``bound=``.
+# design and stops when the gap is below ``tol`` (status ``optimal``) or its budget of
+# work is spent (status ``max_iter``, with the best design and bound found); it takes a
+# bound already computed as ``bound=``.
 bound = nlpsec.upper_bound(s)
 print(f"certified upper bound {bound.value:.5f} ({bound.status})")
 for sol in (sca, nlp):
     print(f"{sol.backend}: certified gap {100 * (bound.value - sol.aesr) / bound.value:.3f} %")
 
-opt = nlpsec.solve(s, backend="global", tol=1e-3, time_limit=30, bound=bound)
+opt = nlpsec.solve(s, backend="global", tol=1e-3, bound=bound)
 print(f"global: AESR {opt.aesr:.5f}, bound {opt.upper_bound:.5f}, "
       f"certified gap {100 * opt.certified_gap:.3f} %, {opt.status}")
 

@@ -46,7 +46,7 @@ def test_own_scenario_writes_a_file_the_cli_reads(tmp_path):
 def test_t_sweep_short(tmp_path):
     """The sweep's machinery on one long flight (seconds); the full sweep is slow."""
     out = _run(tmp_path, EXAMPLES / "t_sweep_certificate.py", "--T", "60", "--starts", "2",
-               "--time-limit", "20", "--plot", "sweep.png")
+               "--plot", "sweep.png")
     assert (tmp_path / "sweep.png").is_file()
     assert "optimal" in out
 
