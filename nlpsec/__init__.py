@@ -11,6 +11,7 @@ import logging
 import math
 
 from . import trajectories
+from ._version import __version__
 from .backends import BACKENDS, get_backend
 from .certificate import Certificate
 from .model import FEAS_TOL, aesr, check_feasible, secrecy_rates
@@ -40,7 +41,6 @@ def __getattr__(name: str):
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-__version__ = "0.1.0"
 
 #: jtpo: joint trajectory and power (the paper's proposal);
 #: poft: power only, on the line-segment trajectory (:func:`nlpsec.trajectories.line_segment`);
