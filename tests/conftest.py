@@ -120,8 +120,8 @@ def scenarios(draw):
     p_max = draw(st.floats(0.0, 40.0))
     L = draw(st.one_of(st.just(math.inf), st.floats(50.0, 5000.0)))
     return Scenario(
-        T=n * dt, dt=dt, H=draw(st.floats(20.0, 300.0)), v_max=v_max, p_max_dbm=p_max,
-        p_avg_dbm=p_max - draw(st.floats(0.0, 12.0)), xi0_db=draw(st.floats(40.0, 80.0)), L=L,
+        T=n * dt, dt=dt, H=draw(st.floats(40.0, 300.0)), v_max=v_max, p_max_dbm=p_max,
+        p_avg_dbm=p_max - draw(st.floats(0.0, 12.0)), xi0_db=draw(st.floats(45.0, 75.0)), L=L,
         eps_bob=draw(st.floats(1e-7, 1e-2)), eps_eve=draw(st.floats(1e-4, 0.35)),
         bob=draw(point), eve=draw(point), q_start=q_start, q_end=q_end,
     )

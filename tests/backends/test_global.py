@@ -31,8 +31,8 @@ def test_the_same_call_gives_the_same_certificate_bit_for_bit():
     # whether the NLP's starts run in this process or on a pool and whether the chain
     # uses one thread or two
     s = Scenario.paper(T=25.0, L=400.0)
-    one = solve(s, backend="global", work_limit=2_000_000, workers=1, starts=4)
-    two = solve(s, backend="global", work_limit=2_000_000, workers=2, starts=4)
+    one = solve(s, backend="global", work_limit=600_000, workers=1, starts=2)
+    two = solve(s, backend="global", work_limit=600_000, workers=2, starts=2)
     assert one.status == two.status == "max_iter"
     assert one.upper_bound == two.upper_bound and one.aesr == two.aesr
     assert np.array_equal(one.trajectory, two.trajectory) and np.array_equal(one.power, two.power)

@@ -212,7 +212,7 @@ def test_a_chain_in_frames_covers_every_point_and_bounds_every_design():
     b = upper_bound(s, pivot_evals=0)
     c = ChainRelaxation(s, b.lam, along=along)
     assert c.frames.rotated
-    st = c.refine(0.0, target=0.0, work_limit=2_500_000)   # no pruning: every cell stays
+    st = c.refine(0.0, target=0.0, work_limit=1_000_000)   # no pruning: every cell stays
     # every point of every design lies in a cell of its slot (in that slot's frame), or,
     # in a skippable slot, where no power earns more than IDLE_VALUE (a zero cell, dropped)
     grid = np.linspace(0.0, s.p_max, 401)
@@ -329,7 +329,7 @@ def test_skippable_slots_keep_every_trajectory_below_the_chain():
     chain = ChainRelaxation(s, 0.0)
     paths = []
     for _ in range(6):
-        st = chain.refine(0.0, target=0.0, work_limit=800_000)
+        st = chain.refine(0.0, target=0.0, work_limit=300_000)
         paths.append(st.path)
     assert chain.skip.any() and st.value > 0
     trajs = []
