@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from . import style
-from .report import (L_of, T_of, backends_in, design_row, fmt_L, hover_slots, max_distance, max_power_diff,
-                     nearest, row, speeds)
+from .records import L_of, T_of, fmt_L
+from .report import backends_in, design_row, hover_slots, max_distance, max_power_diff, nearest, row, speeds
 
 log = logging.getLogger("compare.figures")
 

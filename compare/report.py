@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .io import atomic_write
+from .records import L_of, T_of, fmt_L
+
 HOVER_FRAC = 0.05        # a move shorter than 5 % of v_max dt is hovering
 FULL_SPEED_FRAC = 0.95   # a move at >= 95 % of v_max dt is "at the maximum speed"
 SIMILAR_M = 20.0         # [m] two trajectories "similar": within 2 v_max dt everywhere (paper scale 200 m)
@@ -48,18 +51,6 @@ VERDICTS = ("holds", "partly", "does not hold", "not measured")
 # ----------------------------------------------------------------------------------
 # measurements on case records (shared with compare.figures)
 # ----------------------------------------------------------------------------------
-def L_of(case: dict) -> float:
-    return float(case["scenario"]["L"])
-
-
-def T_of(case: dict) -> float:
-    return float(case["scenario"]["T"])
-
-
-def fmt_L(L: float) -> str:
-    return "inf" if math.isinf(L) else f"{L:g}"
-
-
 def row(case: dict, scheme: str, backend: str) -> dict | None:
     """The case's row of (scheme, backend) with a design, or None."""
     for r in case["rows"]:
@@ -549,8 +540,6 @@ def _tally(cl: list[Claim]) -> str:
 
 def write(out: Path, doc: dict) -> Path:
     """Write ``out/against_paper.md`` for the study ``doc``; returns its path."""
-    from .gap import atomic_write
-
     path = Path(out) / "against_paper.md"
     atomic_write(path, markdown(doc, source=_shown(Path(out) / "gap.json")))
     return path

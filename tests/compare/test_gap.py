@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from compare import gap
+from compare import gap, io, records, sampler, study
 
 FIGURE_STEMS = ("fig2_trajectories", "fig3_power_speed", "fig4_aesr_vs_T", "fig5_blocklength_effect",
                 "gap_vs_T", "certified_gap_vs_T", "multistart")
@@ -21,7 +21,7 @@ def test_tiny_study_writes_every_file(tmp_path, capsys, shared_bounds):
     assert {"gap.csv", "gap.json", "gap.md"} <= {p.name for p in out.iterdir()}
     assert EXPECTED_FIGURES <= {p.name for p in out.iterdir()}
     rows = list(csv.DictReader((out / "gap.csv").open()))
-    assert list(rows[0]) == gap.CSV_COLUMNS
+    assert list(rows[0]) == io.CSV_COLUMNS
     assert len(rows) == 3 * 2  # schemes x backends
     assert {(r["scheme"], r["backend"]) for r in rows} == {(s, b) for s in ("jtpo", "poft", "ftp-inf") for b in ("nlp", "sca")}
     for r in rows:
@@ -48,11 +48,11 @@ def test_tiny_study_writes_every_file(tmp_path, capsys, shared_bounds):
 
 
 def test_gap_definition():
-    assert gap.gap_pct(1.0, 0.99) == pytest.approx(1.0)
-    assert gap.gap_pct(None, 0.5) is None
-    assert gap.gap_pct(0.0, 0.0) is None
-    assert gap.certified_gap(1.0, 0.98) == pytest.approx(2.0)
-    assert gap.certified_gap(None, 0.5) is None and gap.certified_gap(1.0, None) is None
+    assert records.gap_pct(1.0, 0.99) == pytest.approx(1.0)
+    assert records.gap_pct(None, 0.5) is None
+    assert records.gap_pct(0.0, 0.0) is None
+    assert records.certified_gap(1.0, 0.98) == pytest.approx(2.0)
+    assert records.certified_gap(None, 0.5) is None and records.certified_gap(1.0, None) is None
 
 
 def test_no_bound_leaves_the_columns_empty(tmp_path):
@@ -71,8 +71,8 @@ def test_a_failing_bound_is_a_status(monkeypatch):
         raise RuntimeError("injected")
 
     monkeypatch.setattr(nlpsec, "upper_bound", broken)
-    rec = gap.bound_record(nlpsec.Scenario.paper(T=42.0))
-    assert rec["status"] == "solver_error" and rec["value"] is None and "injected" in rec["message"]
+    rec = study.bound_record(study.compute_bound(nlpsec.Scenario.paper(T=42.0)))
+    assert rec.status == "solver_error" and rec.value is None and "injected" in rec.message
 
 
 @pytest.mark.parametrize("argv, match", [
@@ -101,9 +101,9 @@ def test_unwritable_out(tmp_path, capsys):
 
 
 def test_geometry_study(tmp_path, shared_bounds):
-    geos = gap.random_geometries(3, seed=1)
+    geos = sampler.random_geometries(3, seed=1)
     assert len(geos) == 3 and geos[0].bob != geos[1].bob
-    assert gap.random_geometries(3, seed=1) == geos
+    assert sampler.random_geometries(3, seed=1) == geos
     # in this process (--workers 1), so the paper case's bound is the session's (test_bound's)
     rc = gap.main(["--T", "42", "--L", "400", "--schemes", "jtpo", "--starts", "2", "--geometries", "2",
                    "--workers", "1", "--no-figures", "--out", str(tmp_path)])
