@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import style
-from .records import L_of, T_of, fmt_L
+from .records import L_of, T_of, case_bound, fmt_L
 from .report import backends_in, design_row, hover_slots, max_distance, max_power_diff, nearest, row, speeds
 
 log = logging.getLogger("compare.figures")
@@ -27,6 +27,9 @@ PAPER_FIG23 = ((60.0, 400.0), (42.0, 400.0))                    # Figs. 2 and 3 
 ZERO_REL = 1e-6   # multistart: a start below 1e-6 x the best is at AESR 0
 ZOOM_REL = 0.9    # multistart: the axis shows the optima within 10 % of the best
 PAPER_MULTISTART = ((42.0, 400.0), (60.0, 400.0), (80.0, 1000.0))  # the NOTES' reference cases
+#: What "the certified bound" of a case is, said on the figures that measure against it.
+BOUND_NOTE = ("Bound: the lower of nlpsec.upper_bound and the global backend's certified bound on the joint "
+              "problem (7); POFT and FTP-Inf are measured against it too.")
 
 
 class Skip(Exception):
@@ -239,8 +242,9 @@ def fig_aesr_vs_T(out, cases, made):
     if not Ls:
         raise Skip("no case")
     n = len(Ls)
-    fig, axes = style.figure(style.TWO_COLUMN if n > 1 else style.ONE_COLUMN, 3.9, 2, n, layout="constrained",
-                             sharex="col")
+    noted = any(case_bound(c) is not None for c in cases)   # the note on the bound takes 1-3 lines on top
+    fig, axes = style.figure(style.TWO_COLUMN if n > 1 else style.ONE_COLUMN,
+                             3.9 + (0.2 if n > 1 else 0.45) * noted, 2, n, layout="constrained", sharex="col")
     has_bound = False
     for j, L in enumerate(Ls):
         top, bot = axes[0][j], axes[1][j]
@@ -253,7 +257,7 @@ def fig_aesr_vs_T(out, cases, made):
                 t, cg = _series(g, scheme, backend, "certified_gap")
                 if t:
                     bot.plot(t, np.maximum(cg, 1e-4), **style.line(scheme, backend))
-        bt = [(T_of(c), c["bound"]["value"]) for c in g if (c.get("bound") or {}).get("value") is not None]
+        bt = [(T_of(c), case_bound(c)) for c in g if case_bound(c) is not None]
         if bt:
             has_bound = True
             top.plot(*zip(*bt), **style.bound_line())
@@ -266,9 +270,11 @@ def fig_aesr_vs_T(out, cases, made):
     axes[1][0].set_ylabel("below the bound [%]\n(bound - AESR) / bound")
     if not has_bound:
         for ax in axes[1]:
-            ax.text(0.5, 0.5, "no certified bound in this study (--no-bound)", transform=ax.transAxes,
-                    ha="center", va="center")
-    else:  # one log scale for the whole row, so panels compare
+            ax.text(0.5, 0.5, "no certified bound in this study\n(--no-bound, no global backend)",
+                    transform=ax.transAxes, ha="center", va="center")
+    else:
+        _note(fig, BOUND_NOTE)
+    if has_bound:  # one log scale for the whole row, so panels compare
         lo = min(ax.get_ylim()[0] for ax in axes[1])
         hi = max(ax.get_ylim()[1] for ax in axes[1])
         for ax in axes[1]:
@@ -392,7 +398,7 @@ def _panels_vs_T(out, cases, made, *, key, series, ylabel, stem, log_y=False, ti
                                           else "needs both backends, nlp and sca)"))
     axes[0][0].set_ylabel(ylabel)
     if title:
-        fig.suptitle(title, fontsize=style.FONT_PT)
+        fig.suptitle(style.wrap(title, fig.get_figwidth()), fontsize=style.FONT_PT)
     _legend_below(fig, axes, ncol=3)
     style.save(fig, out, stem, made)
 
@@ -407,10 +413,11 @@ def fig_gap_vs_T(out, cases, made):
 
 def fig_certified_gap_vs_T(out, cases, made):
     """(bound - AESR) / bound of every backend's JTPO design against T, one panel per L."""
-    series = [("jtpo", b, style.line("jtpo", b)) for b in ("nlp", "sca")]
+    series = [("jtpo", b, style.line("jtpo", b)) for b in ("nlp", "sca", "global")]
     _panels_vs_T(out, cases, made, key="certified_gap", series=series,
-                 ylabel="below the bound [%]\n(bound - AESR) / bound", stem="certified_gap_vs_T", log_y=True,
-                 title="JTPO: distance from the global optimum, at most")
+                 ylabel="below the bound [%]\n(bound - AESR) / bound", stem="certified_gap_vs_T",
+                 log_y=True, title="JTPO: distance from the global optimum, at most. Bound: the lower of "
+                                   "nlpsec.upper_bound and the global backend's.")
 
 
 # ----------------------------------------------------------------------------------
@@ -448,7 +455,7 @@ def fig_multistart(out, cases, made):
         if sca is not None:
             ax.axvline(sca["aesr"], color=style.SCHEME_COLOR["jtpo"], ls="--", lw=1.0, label="SCA")
             lo, hi = min(lo, sca["aesr"]), max(hi, sca["aesr"])
-        bound = (c.get("bound") or {}).get("value")
+        bound = case_bound(c)
         if bound is not None:
             ax.axvline(bound, **{**style.BOUND_LINE, "marker": None, "label": style.BOUND_LABEL})
             hi = max(hi, bound)

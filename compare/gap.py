@@ -1,25 +1,35 @@
-"""``python -m compare.gap``: how far the paper's SCA lands from the direct NLP.
+"""``python -m compare.gap``: how far the paper's SCA and the direct NLP land from the certified optimum.
 
 For every case (T, L) of the study, every scheme (jtpo, poft, ftp-inf) is solved by
-every backend (nlp: multi-start Ipopt on (7); sca: the paper's Algorithm 1), and the
-gap ``(AESR_nlp - AESR_sca) / AESR_nlp`` is reported in %. Every AESR is the exact
-model's value, eq. (4) with [.]^+, times (1 - eps), on a design that passed
-``check_feasible``. Each case also gets the certified upper bound on the optimal AESR
-(:func:`nlpsec.upper_bound`) and, per row, ``certified_gap = (bound - AESR) / bound``
-in %: no design can beat the bound, so that is a distance from the global optimum.
+every backend (nlp: multi-start Ipopt on (7); sca: the paper's Algorithm 1; global: a
+design with a certified upper bound, jtpo only). Each case gets the tightest certified
+upper bound on the optimal AESR of the joint problem (7) that the run has: the smaller
+of :func:`nlpsec.upper_bound` and the global backend's certificate. Every row reports
+``certified_gap = (bound - AESR) / bound`` in %: no design can beat the bound, so that is
+at most the row's distance from the global optimum (for POFT and FTP-Inf: from the
+joint problem's optimum). Every AESR is the exact model's value, eq. (4) with [.]^+,
+times (1 - eps), on a design that passed ``check_feasible``.
 
-Writes ``gap.csv``, ``gap.json`` (with provenance) and ``gap.md`` as each case finishes
-(atomically: temporary file, then rename), and the figures at the end, into ``--out``;
-by default ``results/`` for the default study and ``results/quick/`` for ``--quick`` or
-any other selection, so the committed default study is never overwritten by a smaller one.
+The study runs on the paper's scenario (Section IV), or on ``--scenario FILE.json``
+(``Scenario.to_json`` format, as ``python -m nlpsec solve --scenario``), over the flight
+periods ``--T`` and blocklengths ``--L`` (default: the paper's sweep, or the file's T and
+L). ``--geometries K`` adds K random whole scenarios (:mod:`compare.sampler`).
+
+Writes ``gap.csv``, ``gap.json`` and ``gap.md`` as each case finishes, the figures and
+``against_paper.md`` at the end, and the run file ``run.json`` (provenance and timings),
+into ``--out``: by default ``results/`` for the default study, ``results/<file stem>/``
+for ``--scenario``, ``results/quick/`` for any other selection, so the committed default
+study is never overwritten by a smaller one. The tables hold no timing, date or commit,
+so a rerun that reproduces the numbers leaves them unchanged (``compare/README.md``).
 
 Progress: a bar on stderr when stderr is a terminal, else one log line per finished case
 on stderr; ``-v`` adds the package's DEBUG log. SIGINT (Ctrl-C) and SIGTERM stop the
 workers, keep the cases already written, and exit 130 and 143.
 
-The pieces: :mod:`compare.records` (rows, cases, the gap arithmetic), :mod:`compare.io`
-(the files), :mod:`compare.sampler` (random scenarios), :mod:`compare.study` (running
-the cases), :mod:`compare.figures` and :mod:`compare.report` (drawn from the records).
+The pieces: :mod:`compare.records` (rows, cases, the gap arithmetic), :mod:`compare.tables`
+and :mod:`compare.io` (the files), :mod:`compare.sampler` (random scenarios),
+:mod:`compare.study` (the study and its cases), :mod:`compare.figures` and
+:mod:`compare.report` (drawn from the records).
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -36,24 +47,21 @@ from pathlib import Path
 from nlpsec import SCHEMES, Scenario
 from nlpsec.backends import BACKENDS
 from nlpsec.cli import (HelpFormatter, OneLineParser, configure_logging, nonneg_int, parse_blocklength,
-                        positive_float, positive_int)
+                        positive_float, positive_int, read_scenario_file, scenario_error_option)
 
 from . import figures, report
 from .figures_geometry import fig_geometries_cdf
-from .io import aligned_table, command_line, provenance, summary_rows, write_results
-from .records import add_gaps, geometry_stats, sorted_cases
-from .sampler import random_geometries
-from .study import DEFAULT_TIME_LIMIT, Terminated, case_line, completed_cases, progress, raise_terminated
+from .io import RUN_FILE, provenance, write_results, write_run
+from .records import geometry_stats
+from .study import (DEFAULT_BACKENDS, DEFAULT_L, DEFAULT_STARTS, DEFAULT_T, DEFAULT_TIME_LIMIT, CaseFailure,
+                    Study, Terminated, case_line, connect, dask_cases, local_cases, progress, raise_terminated)
+from .tables import aligned_table, answer_rows
 
 log = logging.getLogger("compare.gap")
 
-DEFAULT_T = (40.0, 42.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0)
-DEFAULT_L = (100.0, 400.0, 1000.0)
 QUICK_T = (42.0, 60.0)
 QUICK_L = (400.0,)
 QUICK_STARTS = 8
-DEFAULT_STARTS = 32
-DEFAULT_BACKENDS = ("nlp", "sca")
 DEFAULT_OUT = Path("results")
 QUICK_OUT = DEFAULT_OUT / "quick"
 
@@ -61,30 +69,34 @@ QUICK_OUT = DEFAULT_OUT / "quick"
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m compare.gap", description=__doc__.split("\n\n")[0].replace("``", ""),
                       formatter_class=HelpFormatter)
+    p.add_argument("--scenario", metavar="FILE.json", default=None,
+                   help="run the study on this scenario (Scenario.to_json format, as python -m nlpsec solve "
+                        "--scenario) instead of the paper's; --T and --L sweep it (default: the file's T and L)")
     p.add_argument("--T", type=positive_float, nargs="+", default=None,
-                   help=f"flight periods [s] (default: {' '.join(f'{t:g}' for t in DEFAULT_T)})")
+                   help=f"flight periods [s] (default: {' '.join(f'{t:g}' for t in DEFAULT_T)}; "
+                        "with --scenario: the file's)")
     p.add_argument("--L", type=parse_blocklength, nargs="+", default=None,
-                   help="blocklengths, 'inf' allowed (default: 100 400 1000)")
+                   help="blocklengths [channel uses], 'inf' allowed (default: 100 400 1000; with --scenario: the file's)")
     p.add_argument("--schemes", nargs="+", choices=SCHEMES, default=list(SCHEMES),
                    help=f"schemes (default: {' '.join(SCHEMES)})")
     p.add_argument("--backends", nargs="+", choices=sorted(BACKENDS), default=list(DEFAULT_BACKENDS),
-                   help=f"backends (default: {' '.join(DEFAULT_BACKENDS)})")
+                   help=f"backends (default: {' '.join(DEFAULT_BACKENDS)}; global solves jtpo only)")
     p.add_argument("--starts", type=positive_int, default=DEFAULT_STARTS, help="NLP multi-start count per solve")
     p.add_argument("--time-limit", type=positive_float, default=DEFAULT_TIME_LIMIT, metavar="S",
                    help="time limit [s] per case of the certified bound and of the global backend's whole run")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts and geometries")
     p.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: CPUs)")
     p.add_argument("--out", default=None,
-                   help=f"output directory (default: {DEFAULT_OUT}/ for the default study, "
-                        f"{QUICK_OUT}/ for --quick or any other selection)")
+                   help=f"output directory (default: {DEFAULT_OUT}/ for the default study, {DEFAULT_OUT}/<file "
+                        f"stem>/ for --scenario, {QUICK_OUT}/ for --quick or any other selection)")
     p.add_argument("--quick", action="store_true",
-                   help=f"small study: T 42 60, L 400, {QUICK_STARTS} starts (under a minute)")
+                   help=f"small study: T 42 60, L 400 (with --scenario: the file's), {QUICK_STARTS} starts")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                    help="run the cases on this Dask cluster (needs: pip install .[dask])")
     p.add_argument("--geometries", type=nonneg_int, default=0, metavar="K",
                    help="add a study of K random whole scenarios (Bob, Eve, q_start, q_end, T, L; jtpo)")
     p.add_argument("--no-bound", action="store_true",
-                   help="skip the certified upper bound (nlpsec.upper_bound) per case")
+                   help="skip nlpsec.upper_bound per case (the global backend, when it runs, still certifies)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("-v", "--verbose", action="store_true",
                    help="log progress on stderr (DEBUG for the nlpsec and compare loggers)")
@@ -94,23 +106,58 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def output_dir(args, Ts, Ls) -> Path:
-    """``--out``, else ``results/`` for the default study and ``results/quick/`` otherwise."""
+def study_from_args(parser, args, argv) -> Study:
+    """The study the options describe; a bad scenario file, T or L is ``parser.error``."""
+    if args.scenario:
+        data = read_scenario_file(parser, args.scenario)
+        try:
+            base = Scenario.from_dict(data)
+        except (ValueError, TypeError) as exc:
+            parser.error(f"argument --scenario: {exc}")
+        Ts, Ls = args.T or (base.T,), args.L or (base.L,)
+    else:
+        base = Scenario.paper()
+        Ts, Ls = (args.T or QUICK_T, args.L or QUICK_L) if args.quick else (args.T or DEFAULT_T, args.L or DEFAULT_L)
+    if args.quick and "--starts" not in (argv if argv is not None else sys.argv[1:]):
+        args.starts = QUICK_STARTS
+    study = Study(base=base.to_dict(), T=tuple(Ts), L=tuple(Ls), schemes=tuple(args.schemes),
+                  backends=tuple(args.backends), starts=args.starts, seed=args.seed, bound=not args.no_bound,
+                  time_limit=args.time_limit, geometries=args.geometries, scenario_file=args.scenario)
+    try:
+        study.scenarios()
+    except ValueError as exc:
+        given = {name for name in ("T", "L") if getattr(args, name)}
+        parser.error(f"argument {scenario_error_option(str(exc), given, bool(args.scenario))}: {exc}")
+    return study
+
+
+def output_dir(args, study: Study) -> Path:
+    """``--out``; else ``results/<file stem>/`` for ``--scenario``, ``results/`` for the
+    default study and ``results/quick/`` for any other."""
     if args.out is not None:
         return Path(args.out)
-    default = (not args.quick and tuple(Ts) == DEFAULT_T and tuple(Ls) == DEFAULT_L
-               and list(args.schemes) == list(SCHEMES) and list(args.backends) == list(DEFAULT_BACKENDS)
-               and args.starts == DEFAULT_STARTS and args.seed == 0 and args.geometries == 0
-               and not args.no_bound and args.time_limit == DEFAULT_TIME_LIMIT)
-    return DEFAULT_OUT if default else QUICK_OUT
+    if args.scenario:
+        return DEFAULT_OUT / Path(args.scenario).stem
+    default = Study(base=Scenario.paper().to_dict(), T=DEFAULT_T, L=DEFAULT_L)
+    return DEFAULT_OUT if study == default and not args.quick else QUICK_OUT
+
+
+def check_writable(parser, out: Path) -> None:
+    """``parser.error`` on ``--out`` unless ``out`` is, or can be made, a writable
+    directory; creates nothing."""
+    target = out.resolve()
+    while not target.exists():
+        target = target.parent
+    if not target.is_dir():
+        parser.error(f"argument --out: cannot write to {out} ({target} is not a directory)")
+    if not os.access(target, os.W_OK | os.X_OK):
+        parser.error(f"argument --out: cannot write to {out} ({target} is not writable)")
 
 
 def render(out: Path, doc: dict, figures_too: bool = True) -> None:
     """Figures (``compare.figures``) and the report against the paper (``compare.report``)
-    of one study, ``doc`` in the form of gap.json, written into ``out``."""
+    of one study, ``doc`` in the form of gap.json (gaps set), written into ``out``."""
     cases, geo_cases = doc.get("cases", []), doc.get("geometries", [])
-    for c in cases + geo_cases:
-        add_gaps(c)
     if figures_too:
         made, skipped = figures.make_all(out, cases, geo_cases)
         stats = geometry_stats(geo_cases)
@@ -138,47 +185,87 @@ def main(argv=None) -> int:
     configure_logging(args.verbose, app="compare")
     if args.replot:
         return replot(parser, args.replot)
-    if args.quick:
-        Ts, Ls = args.T or QUICK_T, args.L or QUICK_L
-        if "--starts" not in (argv if argv is not None else sys.argv[1:]):
-            args.starts = QUICK_STARTS
-    else:
-        Ts, Ls = args.T or DEFAULT_T, args.L or DEFAULT_L
+    study = study_from_args(parser, args, argv)
+    out = output_dir(args, study)
+    check_writable(parser, out)
+    client = None
     if args.scheduler:
         try:
             import distributed  # noqa: F401
         except ImportError:
             parser.error("argument --scheduler: needs dask.distributed: pip install '.[dask]'")
-    out = output_dir(args, Ts, Ls)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        parser.error(f"argument --out: cannot write to {out} ({exc.strerror or exc})")
-    try:
-        scenarios = [Scenario.paper(T=T, L=L) for T in Ts for L in Ls]
-    except ValueError as exc:
-        parser.error(f"argument --T: {exc}")
-    geos = random_geometries(args.geometries, args.seed)
-
-    tasks = [{"key": ("case", i), "scenario": s.to_dict(), "schemes": args.schemes, "backends": args.backends,
-              "starts": args.starts, "seed": args.seed, "bound": not args.no_bound,
-              "time_limit": args.time_limit} for i, s in enumerate(scenarios)]
-    tasks += [{"key": ("geometry", j), "scenario": g.to_dict(), "schemes": ["jtpo"], "backends": args.backends,
-               "starts": args.starts, "seed": args.seed, "bound": not args.no_bound,
-               "time_limit": args.time_limit} for j, g in enumerate(geos)]
-    settings = {"seed": args.seed, "starts": args.starts, "schemes": args.schemes, "backends": args.backends,
-                "bound": not args.no_bound}
-    meta = provenance(command_line(), settings, [s.to_dict() for s in scenarios])
+        try:
+            client = connect(args.scheduler)
+        except Exception as exc:  # distributed raises OSError or TimeoutError, with its own words
+            parser.error(f"argument --scheduler: cannot reach a Dask scheduler at {args.scheduler} "
+                         f"({type(exc).__name__}: {exc}); check the address and port, that `dask scheduler` "
+                         "runs there, and that this machine can reach it")
     in_main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, raise_terminated) if in_main else None
     try:
-        return run_study(args, out, tasks, len(scenarios), meta)
+        out.mkdir(parents=True, exist_ok=True)
+        return run_study(args, out, study, client)
     finally:
         if in_main:
             signal.signal(signal.SIGTERM, old_term)
+        if client is not None:
+            client.close()
+
+
+def progress_words(cases: list, geo_cases: list, n_cases: int, n_geo: int, failed: list) -> str:
+    """'3 of 5 cases' or, with random scenarios, '3 of 5 cases (2 of 3 (T, L), 1 of 2
+    random scenarios)', and the failed cases if any."""
+    text = f"{len(cases) + len(geo_cases)} of {n_cases + n_geo} cases"
+    if n_geo:
+        text += f" ({len(cases)} of {n_cases} (T, L), {len(geo_cases)} of {n_geo} random scenarios)"
+    if failed:
+        text += f"; {len(failed)} failed (see {RUN_FILE})"
+    return text
+
+
+def run_study(args, out: Path, study: Study, client=None) -> int:
+    """Run the cases, writing the results as each finishes; the exit status (1 when a
+    case failed: a worker fault, never a solver status)."""
+    tasks = study.tasks()
+    n_geo = sum(t.key[0] == "geometry" for t in tasks)
+    n_cases = len(tasks) - n_geo
+    executor = f"dask {args.scheduler}" if client is not None else f"local, {args.workers or 'default'} workers"
+    prov = provenance(executor)
+    sdict = study.to_dict()
+    cases: list[dict] = []
+    geo_cases: list[dict] = []
+    failed: list[dict] = []
+    t0 = time.perf_counter()
+    results = dask_cases(client, tasks) if client is not None else local_cases(tasks, args.workers)
+    try:
+        with progress(len(tasks)) as bar:
+            for case in results:
+                if isinstance(case, CaseFailure):
+                    failed.append(case.to_dict())
+                else:
+                    (geo_cases if case["key"][0] == "geometry" else cases).append(case)
+                    doc = write_results(out, sdict, cases, geo_cases)
+                write_run(out, prov, sdict, cases, geo_cases, time.perf_counter() - t0, failed)
+                bar.update(1)
+                if not bar.shown and not isinstance(case, CaseFailure):
+                    log.info("%s (%d/%d)", case_line(case), len(cases) + len(geo_cases) + len(failed), len(tasks))
+    except (KeyboardInterrupt, Terminated) as exc:
+        what, code = ("terminated", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
+        words = progress_words(cases, geo_cases, n_cases, n_geo, failed)
+        print(f"{what}: {words} finished and written to {out}/", file=sys.stderr)
+        return code
+    doc = write_results(out, sdict, cases, geo_cases)
+    write_run(out, prov, sdict, cases, geo_cases, time.perf_counter() - t0, failed)
+    head, rows = answer_rows(doc["cases"], study.backends)
+    if len(head) > 2:
+        print(aligned_table(head, rows))
+    stats = doc["geometry_stats"]
+    if stats:
+        _print_geometry_line(stats)
+    render(out, doc, figures_too=not args.no_figures)
+    words = progress_words(cases, geo_cases, n_cases, n_geo, failed)
+    print(f"{words} in {time.perf_counter() - t0:.1f} s; results in {out}/ (timings in {out / RUN_FILE})")
+    return 1 if failed else 0
 
 
 def _print_geometry_line(stats: dict) -> None:
@@ -188,35 +275,6 @@ def _print_geometry_line(stats: dict) -> None:
         line += (f" {backend} certified gap median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %, "
                  f"within 1 % on {100 * cg['within_1pct']:.0f} %;")
     print(line)
-
-
-def run_study(args, out: Path, tasks: list[dict], n_cases: int, meta: dict) -> int:
-    """Run the cases, writing the results as each finishes; the exit status."""
-    cases: list[dict] = []
-    geo_cases: list[dict] = []
-    t0 = time.perf_counter()
-    try:
-        with progress(len(tasks)) as bar:
-            for case in completed_cases(tasks, args.workers, args.scheduler):
-                (geo_cases if case["key"][0] == "geometry" else cases).append(case)
-                write_results(out, cases, geo_cases, meta)
-                bar.update(1)
-                if not bar.shown:
-                    log.info("%s (%d/%d)", case_line(case), len(cases) + len(geo_cases), len(tasks))
-    except (KeyboardInterrupt, Terminated) as exc:
-        what, code = ("terminated", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
-        print(f"{what}: {len(cases)} of {n_cases} cases finished and written to {out}/", file=sys.stderr)
-        return code
-    write_results(out, cases, geo_cases, meta)
-    head, rows = summary_rows(cases, args.schemes, args.backends)
-    print(aligned_table(head, rows))
-    stats = geometry_stats(geo_cases)
-    if stats:
-        _print_geometry_line(stats)
-    render(out, {"provenance": meta, "cases": sorted_cases(cases), "geometries": geo_cases},
-           figures_too=not args.no_figures)
-    print(f"{len(cases)} cases in {time.perf_counter() - t0:.1f} s; results in {out}/")
-    return 0
 
 
 def _entry() -> int:

@@ -1,4 +1,12 @@
-"""Writing a study: ``gap.csv``, ``gap.json``, ``gap.md`` and the provenance record.
+"""Writing a study: the tables (``gap.csv``, ``gap.json``, ``gap.md``) and the run file
+(``run.json``).
+
+The tables hold the study's numbers and nothing that changes from run to run: no
+timing, no date, no commit, no machine. A rerun that reproduces the numbers rewrites the
+tables byte for byte, so a fresh clone's default run leaves ``git status`` clean. What
+does change goes to ``run.json`` beside them (ignored by git, ``results/.gitignore``):
+the command as typed, the git commit, the date, the machine, the solvers' versions and
+every solve's wall time. See ``compare/README.md``.
 
 Every file is written atomically (:func:`atomic_write`: a temporary file, then a rename),
 so a reader, or a run killed mid-write, never sees half a file.
@@ -7,6 +15,7 @@ so a reader, or a run killed mid-write, never sees half a file.
 from __future__ import annotations
 
 import csv
+import datetime
 import io
 import json
 import os
@@ -20,14 +29,16 @@ import numpy as np
 
 import nlpsec
 
-from .records import (ZERO_OPTIMUM, add_gaps, case_bound, certified_gap, fmt_L, geometry_stats,
-                      sorted_cases)
-from .sampler import GEOMETRY_BOX, GEOMETRY_EXTRA_T, GEOMETRY_MAX_N
+from .records import (add_gaps, bound_source, fmt_L, geometry_stats, sorted_cases, study_order, timing_stats,
+                      without_timings)
+from .tables import gap_markdown
 
 CSV_COLUMNS = [
-    "T", "L", "scheme", "backend", "aesr", "gap_pct", "upper_bound", "certified_gap", "status", "message", "iterations",
-    "wall_time", "n_local_optima", "best_hits", "starts", "active_first", "active_last",
+    "T", "L", "scheme", "backend", "aesr", "gap_pct", "upper_bound", "bound_from", "certified_gap", "status",
+    "message", "iterations", "n_local_optima", "best_hits", "starts", "active_first", "active_last",
 ]
+#: The run file beside the tables: provenance and timings (not tracked by git).
+RUN_FILE = "run.json"
 
 
 def atomic_write(path: Path, text: str) -> None:
@@ -51,12 +62,19 @@ def json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def json_text(doc) -> str:
+    return json.dumps(doc, indent=1, default=json_default) + "\n"
+
+
 def _cell(value, fmt: str) -> str:
     return "" if value is None else format(value, fmt)
 
 
 def csv_text(cases: list[dict]) -> str:
-    """``gap.csv``: one line per row of every case, cases by (T, L)."""
+    """``gap.csv``: one line per row of every case, cases by (T, L). ``gap_pct``: the SCA
+    below the NLP [%]; ``upper_bound``: the case's tightest certified bound, from
+    ``bound_from``; ``certified_gap``: the row's AESR below it [%] (for POFT and FTP-Inf:
+    below the joint problem's bound)."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
     w.writeheader()
@@ -66,10 +84,9 @@ def csv_text(cases: list[dict]) -> str:
             w.writerow({
                 "T": f"{s['T']:g}", "L": fmt_L(float(s["L"])), "scheme": r["scheme"], "backend": r["backend"],
                 "aesr": _cell(r["aesr"], ".8f"), "gap_pct": _cell(r.get("gap_pct"), ".4f"),
-                "upper_bound": _cell(r.get("upper_bound"), ".8f"),
+                "upper_bound": _cell(r.get("upper_bound"), ".8f"), "bound_from": bound_source(case) or "",
                 "certified_gap": _cell(r.get("certified_gap"), ".4f"),
                 "status": r["status"], "message": r["message"], "iterations": r["iterations"],
-                "wall_time": f"{r['wall_time']:.3f}",
                 "n_local_optima": _cell(r["n_local_optima"], ""), "best_hits": _cell(r["best_hits"], ""),
                 "starts": len(r["starts"]),
                 "active_first": _cell(r["active_first"], ""), "active_last": _cell(r["active_last"], ""),
@@ -77,146 +94,72 @@ def csv_text(cases: list[dict]) -> str:
     return buf.getvalue()
 
 
-def _fmt(value, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
-
-
-def summary_head(cases: list[dict], backends) -> list[str]:
-    """The summary table's column heads (see :func:`summary_rows`)."""
-    head = ["T [s]", "L", "scheme"] + [f"AESR {b}" for b in backends]
-    if {"nlp", "sca"} <= set(backends):
-        head += ["gap [%]"]
-    if any(c.get("bound") for c in cases):
-        head += ["bound"] + [f"cert. gap {b} [%]" for b in backends]
-    head += [f"time {b} [s]" for b in backends]
-    if "nlp" in backends:
-        head += ["NLP optima (best hits)"]
-    if "sca" in backends:
-        head += ["SCA it"]
-    return head + ["status"]
-
-
-def summary_line(case: dict, scheme: str, backends, with_bound: bool) -> list[str] | None:
-    """One line of the summary table: a case's scheme over the backends (None if no row)."""
-    s = case["scenario"]
-    by = {(r["scheme"], r["backend"]): r for r in case["rows"]}
-    rs = [by.get((scheme, b)) for b in backends]
-    if not any(rs):
+def _git(*args: str) -> str | None:
+    try:
+        res = subprocess.run(["git", *args], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
         return None
-    line = [f"{s['T']:g}", fmt_L(float(s["L"])), scheme]
-    line += ["-" if r is None or r["aesr"] is None else f"{r['aesr']:.5f}" for r in rs]
-    if {"nlp", "sca"} <= set(backends):
-        line.append(_fmt(by.get((scheme, "nlp"), {}).get("gap_pct"), ".3f"))
-    if with_bound:
-        bound = case_bound(case)
-        line.append(_fmt(bound, ".5f"))
-        line += [_fmt(None if r is None else certified_gap(bound, r["aesr"]), ".3f") for r in rs]
-    line += ["-" if r is None else f"{r['wall_time']:.2f}" for r in rs]
-    if "nlp" in backends:
-        r = by.get((scheme, "nlp"))
-        line.append("-" if r is None or r["n_local_optima"] is None
-                    else f"{r['n_local_optima']} ({r['best_hits']}/{len(r['starts'])})")
-    if "sca" in backends:
-        r = by.get((scheme, "sca"))
-        line.append("-" if r is None else str(r["iterations"]))
-    statuses = {r["status"] for r in rs if r is not None}
-    if with_bound and (case.get("bound") or {}).get("status", "optimal") != "optimal":
-        statuses.add(f"bound:{case['bound']['status']}")
-    line.append(" ".join(sorted(statuses)))
-    return line
+    return res.stdout.strip() if res.returncode == 0 else None
 
 
-def summary_rows(cases: list[dict], schemes, backends) -> tuple[list[str], list[list[str]]]:
-    """The summary table: one row per case and scheme."""
-    with_bound = any(c.get("bound") for c in cases)
-    rows = [line for case in sorted_cases(cases) for scheme in schemes
-            for line in [summary_line(case, scheme, backends, with_bound)] if line is not None]
-    return summary_head(cases, backends), rows
-
-
-def markdown_table(head, rows) -> str:
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    out += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(out) + "\n"
-
-
-def aligned_table(head, rows) -> str:
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
-    fmt = lambda r: "  ".join(c.rjust(w) for c, w in zip(r, widths))  # noqa: E731
-    return "\n".join([fmt(head), fmt(["-" * w for w in widths])] + [fmt(r) for r in rows])
-
-
-def provenance(command: str, settings: dict, scenarios: list[dict]) -> dict:
-    """What produced a study: the command, its ``settings`` (seed, starts, schemes,
-    backends, bound), the git commit, Python, the platform, the solvers' versions."""
+def provenance(executor: str) -> dict:
+    """What ran a study: the command as typed, the git commit (and whether the work tree
+    had changes), the date (UTC), the machine, Python, the solvers' versions, and the
+    ``executor`` (local processes or a Dask scheduler)."""
     import casadi
     import clarabel
     import cvxpy
     import scipy
 
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).resolve().parent, timeout=5).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        commit = None
+    status = _git("status", "--porcelain", "--untracked-files=no")
     return {
-        "command": command, **settings,
-        "git_commit": commit, "python": platform.python_version(), "platform": platform.platform(),
+        "command": "python -m compare.gap " + " ".join(sys.argv[1:]),
+        "commit": _git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status),
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count()},
+        "python": platform.python_version(),
         "versions": {"nlpsec": nlpsec.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
                      "casadi": casadi.__version__, "cvxpy": cvxpy.__version__,
                      "clarabel": getattr(clarabel, "__version__", "unknown")},
-        "scenarios": scenarios,
+        "executor": executor,
     }
 
 
-def command_line() -> str:
-    """This process's command line as ``python -m compare.gap ...``."""
-    return "python -m compare.gap " + " ".join(sys.argv[1:])
-
-
-def geometry_markdown(stats: dict) -> list[str]:
-    """The random-geometry section of ``gap.md``."""
-    md = ["", f"## Random geometries ({stats['count']} scenarios: Bob, Eve, q_start, q_end uniform in "
-          f"x in [{GEOMETRY_BOX[0]:g}, {GEOMETRY_BOX[1]:g}] m, y in [{GEOMETRY_BOX[2]:g}, {GEOMETRY_BOX[3]:g}] m, "
-          f"T from the shortest flight to {GEOMETRY_EXTRA_T:g} s longer (N <= {GEOMETRY_MAX_N}), "
-          f"L in {{100, 400, 1000}}; jtpo)", "",
-          f"{stats['zero_optimum']} of {stats['count']} have optimum 0 (certified bound <= {ZERO_OPTIMUM:g}); "
-          f"the statistics below are over the {stats['positive']} others.", ""]
-    if "median_pct" in stats:
-        md += ["| NLP-SCA gap: mean [%] | median [%] | 95th pct [%] | worst [%] | SCA within 0.1 % of NLP |",
-               "|---|---|---|---|---|",
-               f"| {stats['mean_pct']:.3f} | {stats['median_pct']:.3f} | {stats['p95_pct']:.3f} | "
-               f"{stats['worst_pct']:.3f} | {100 * stats['within_0.1pct']:.0f} % |", ""]
-    md += ["| backend | certified gap median [%] | 95th pct [%] | worst [%] | within 0.1 % | within 1 % "
-           "| time median [s] | time max [s] |",
-           "|---|---|---|---|---|---|---|---|"]
-    for backend in sorted(k[len("certified_gap_"):] for k in stats if k.startswith("certified_gap_")):
-        cg, tm = stats[f"certified_gap_{backend}"], stats.get(f"time_{backend}", {})
-        md.append(f"| {backend} | {cg['median_pct']:.3f} | {cg['p95_pct']:.3f} | {cg['worst_pct']:.3f} | "
-                  f"{100 * cg['within_0.1pct']:.0f} % | {100 * cg['within_1pct']:.0f} % | "
-                  f"{tm.get('median_s', float('nan')):.2f} | {tm.get('max_s', float('nan')):.2f} |")
-    if stats.get("global_optimal") is not None:
-        md += ["", f"Global backend certified (status optimal, tol 1e-3 / atol 1e-5) on "
-               f"{100 * stats['global_optimal']:.0f} % of the geometries."]
-    return md
-
-
-def write_results(out: Path, cases: list[dict], geo_cases: list[dict], meta: dict) -> None:
-    """Write ``gap.csv``, ``gap.md`` and ``gap.json`` of a study into ``out``; ``meta`` is
-    its :func:`provenance`."""
+def study_doc(study: dict, cases: list[dict], geo_cases: list[dict]) -> dict:
+    """``gap.json``: the study's definition and its cases in study order, timings left
+    out, with the gaps set (see :func:`compare.records.add_gaps`)."""
+    cases = [without_timings(c) for c in study_order(cases)]
+    geo_cases = [without_timings(c) for c in study_order(geo_cases)]
     for c in cases + geo_cases:
         add_gaps(c)
-    head, rows = summary_rows(cases, meta["schemes"], meta["backends"])
-    atomic_write(out / "gap.csv", csv_text(cases))
-    md = ["# NLP vs SCA: AESR and optimality gap", "",
-          f"`{meta['command']}`, seed {meta['seed']}, {meta['starts']} NLP starts; "
-          f"AESR in bits/channel use; gap = (AESR_nlp - AESR_sca) / AESR_nlp"
-          + ("; bound = certified upper bound on the optimal AESR (nlpsec.upper_bound), "
-             "cert. gap = (bound - AESR) / bound." if meta["bound"] else "."), "",
-          markdown_table(head, rows)]
-    stats = geometry_stats(geo_cases)
-    if stats:
-        md += geometry_markdown(stats)
-    atomic_write(out / "gap.md", "\n".join(md) + "\n")
-    doc = {"provenance": meta, "cases": sorted_cases(cases), "geometries": geo_cases, "geometry_stats": stats}
-    atomic_write(out / "gap.json", json.dumps(doc, indent=1, default=json_default) + "\n")
+    return {"study": study, "cases": cases, "geometries": geo_cases, "geometry_stats": geometry_stats(geo_cases)}
+
+
+def write_results(out: Path, study: dict, cases: list[dict], geo_cases: list[dict]) -> dict:
+    """Write ``gap.csv``, ``gap.md`` and ``gap.json`` of a study into ``out``; ``study`` is
+    :meth:`compare.study.Study.to_dict`. Returns the gap.json document."""
+    doc = study_doc(study, cases, geo_cases)
+    atomic_write(out / "gap.csv", csv_text(doc["cases"]))
+    atomic_write(out / "gap.md", gap_markdown(study, doc["cases"], doc["geometries"]))
+    atomic_write(out / "gap.json", json_text(doc))
+    return doc
+
+
+def case_timings(case: dict) -> dict:
+    """One case's wall times [s]: the bound's and each (scheme, backend) solve's."""
+    return {"key": case["key"], "T": case["scenario"]["T"], "L": case["scenario"]["L"],
+            "bound_s": (case.get("bound") or {}).get("wall_time"),
+            "rows_s": {f"{r['scheme']} {r['backend']}": r.get("wall_time") for r in case["rows"]}}
+
+
+def write_run(out: Path, prov: dict, study: dict, cases: list[dict], geo_cases: list[dict],
+              wall_time: float, failed: list[dict] = ()) -> None:
+    """Write ``run.json``: ``prov`` (:func:`provenance`), the study, the run's wall time
+    [s], the time statistics per backend and every case's timings, and the cases that
+    failed (worker faults: a key and a reason)."""
+    everything = study_order(cases) + study_order(geo_cases)
+    doc = {**prov, "study": study, "wall_time_s": wall_time, "timings": timing_stats(everything),
+           "cases": [case_timings(c) for c in everything], "failed": list(failed)}
+    atomic_write(out / RUN_FILE, json_text(doc))

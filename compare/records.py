@@ -53,6 +53,26 @@ def sorted_cases(cases: list[dict]) -> list[dict]:
     return sorted(cases, key=lambda c: (T_of(c), L_of(c)))
 
 
+def study_order(cases: list[dict]) -> list[dict]:
+    """The cases in the order of the study (by their key's index), whatever order they
+    finished in."""
+    return sorted(cases, key=lambda c: (c["key"][0] != "case", int(c["key"][1])))
+
+
+#: The fields of a record that are timings [s]: they differ from run to run, so the
+#: tables leave them out (they go to the run file, see :mod:`compare.io`).
+TIMING_FIELDS = ("wall_time",)
+
+
+def without_timings(case: dict) -> dict:
+    """A copy of ``case`` without :data:`TIMING_FIELDS` in its rows and bound."""
+    out = {k: v for k, v in case.items() if k not in ("rows", "bound")}
+    out["rows"] = [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in case["rows"]]
+    if case.get("bound") is not None:
+        out["bound"] = {k: v for k, v in case["bound"].items() if k not in TIMING_FIELDS}
+    return out
+
+
 # ----------------------------------------------------------------------------------
 # the records
 # ----------------------------------------------------------------------------------
@@ -160,13 +180,34 @@ def case_record(key, scenario: dict, rows: list[Row], bound: BoundRecord | None 
 # ----------------------------------------------------------------------------------
 # gap arithmetic
 # ----------------------------------------------------------------------------------
+#: Where a case's bound comes from (:func:`bound_source`): nlpsec.upper_bound (the
+#: relaxation per slot with the dual of (3a)), or the global backend's certificate
+#: (``Solution.upper_bound``, which also runs the chain relaxation over the whole flight).
+BOUND_SOURCES = {"upper_bound": "nlpsec.upper_bound", "global": "the global backend's certificate"}
+
+
+def _bound_candidates(case: dict) -> list[tuple[float, str]]:
+    values = [((case.get("bound") or {}).get("value"), "upper_bound")]
+    values += [(r.get("design_bound"), "global") for r in case["rows"] if r.get("backend") == "global"]
+    return [(v, src) for v, src in values if v is not None and math.isfinite(v)]
+
+
 def case_bound(case: dict) -> float | None:
-    """The case's tightest certified upper bound: nlpsec.upper_bound's, or the global
-    backend's when it is lower (both are valid, so the smaller is)."""
-    values = [(case.get("bound") or {}).get("value")]
-    values += [r.get("design_bound") for r in case["rows"] if r.get("backend") == "global"]
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    return min(values) if values else None
+    """The case's tightest certified upper bound on the optimal AESR of (7)
+    [bits/channel use]: nlpsec.upper_bound's, or the global backend's when it is lower
+    (both are valid, so the smaller is); None when the run has neither."""
+    values = _bound_candidates(case)
+    return min(values)[0] if values else None
+
+
+def bound_source(case: dict) -> str | None:
+    """Which bound :func:`case_bound` is: a key of :data:`BOUND_SOURCES` (nlpsec.upper_bound
+    on a tie, since the global backend starts from it), or None."""
+    values = _bound_candidates(case)
+    if not values:
+        return None
+    best = min(v for v, _ in values)
+    return "upper_bound" if (best, "upper_bound") in values else "global"
 
 
 def gap_pct(nlp: float | None, sca: float | None) -> float | None:
@@ -225,10 +266,55 @@ def geometry_stats(geo_cases: list[dict]) -> dict | None:
                 "median_pct": float(np.median(cg)), "p95_pct": float(np.percentile(cg, 95)),
                 "worst_pct": float(cg.max()), "within_0.1pct": float(np.mean(cg <= 0.1)),
                 "within_1pct": float(np.mean(cg <= 1.0)), "values_pct": [float(v) for v in cg]}
-        times = [r["wall_time"] for c in geo_cases for r in c["rows"] if r["backend"] == backend]
-        if times:
-            stats[f"time_{backend}"] = {"median_s": float(np.median(times)), "max_s": float(np.max(times))}
         if backend == "global":
             st = [r["status"] for c in geo_cases for r in c["rows"] if r["backend"] == "global"]
             stats["global_optimal"] = float(np.mean([s == "optimal" for s in st])) if st else None
     return stats
+
+
+def _median_worst(values: list[float]) -> dict:
+    a = np.asarray(values, dtype=float)
+    return {"median_pct": float(np.median(a)), "worst_pct": float(a.max()), "count": int(a.size)}
+
+
+def answer_stats(cases: list[dict]) -> list[dict]:
+    """The answer, per L: each backend's JTPO certified gap (median and worst over the
+    cases of that L, in %) and, where both ran, the SCA's gap below the NLP. One dict
+    per L, in increasing L: ``{"L", "cases", "certified": {backend: {median_pct,
+    worst_pct, count}}, "sca_below_nlp": {...} or None, "bound_from": {source: count}}``."""
+    out = []
+    for L in sorted({L_of(c) for c in cases}):
+        group = [c for c in cases if L_of(c) == L]
+        cert: dict[str, list[float]] = {}
+        below: list[float] = []
+        sources: dict[str, int] = {}
+        for c in group:
+            bound = case_bound(c)
+            src = bound_source(c)
+            if src is not None:
+                sources[src] = sources.get(src, 0) + 1
+            by = {r["backend"]: r for r in c["rows"] if r["scheme"] == "jtpo"}
+            for backend, r in by.items():
+                g = certified_gap(bound, r["aesr"])
+                if g is not None:
+                    cert.setdefault(backend, []).append(g)
+            g = gap_pct((by.get("nlp") or {}).get("aesr"), (by.get("sca") or {}).get("aesr"))
+            if g is not None:
+                below.append(g)
+        out.append({"L": L, "cases": len(group), "certified": {b: _median_worst(v) for b, v in cert.items()},
+                    "sca_below_nlp": _median_worst(below) if below else None, "bound_from": sources})
+    return out
+
+
+def timing_stats(cases: list[dict]) -> dict:
+    """Per backend, the wall time of its solves [s]: median, max and total, and the
+    bound's; the run file holds these (the tables leave timings out)."""
+    by: dict[str, list[float]] = {}
+    for c in cases:
+        for r in c["rows"]:
+            if r.get("wall_time") is not None:
+                by.setdefault(r["backend"], []).append(r["wall_time"])
+        if (c.get("bound") or {}).get("wall_time") is not None:
+            by.setdefault("bound", []).append(c["bound"]["wall_time"])
+    return {k: {"median_s": float(np.median(v)), "max_s": float(np.max(v)), "total_s": float(np.sum(v)),
+                "count": len(v)} for k, v in sorted(by.items())}

@@ -8,22 +8,126 @@ reported as failed and the others go on.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
+import dataclasses
 import logging
 import math
 import sys
 import time
 
 import nlpsec
-from nlpsec import Scenario, solve
+from nlpsec import SCHEMES, Scenario, solve
 from nlpsec.parallel import TaskError, iter_tasks
 
 from .records import BoundRecord, Row, case_record, fmt_L
+from .sampler import random_geometries
 
 log = logging.getLogger("compare.gap")
 
 #: [s] the global backend's time limit per case (its default)
 DEFAULT_TIME_LIMIT = 60.0
+DEFAULT_T = (40.0, 42.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0)
+DEFAULT_L = (100.0, 400.0, 1000.0)
+DEFAULT_STARTS = 32
+DEFAULT_BACKENDS = ("nlp", "sca", "global")
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One case to run in a worker: every (scheme, backend) solve of one scenario.
+
+    ``key`` is ``("case", i)`` (the i-th (T, L) of the study) or ``("geometry", j)`` (the
+    j-th random scenario); ``scenario`` is ``Scenario.to_dict``; ``bound``: compute
+    :func:`nlpsec.upper_bound` first; ``time_limit`` [s] of the bound and of the global
+    backend's run.
+    """
+
+    key: tuple
+    scenario: dict
+    schemes: tuple
+    backends: tuple
+    starts: int
+    seed: int
+    bound: bool = True
+    time_limit: float = DEFAULT_TIME_LIMIT
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """What a study is: every (T, L) of ``T`` x ``L`` on the ``base`` scenario (a
+    ``Scenario.to_dict``; T [s], L [channel uses], ``inf`` allowed), solved with every
+    scheme and backend, plus ``geometries`` random whole scenarios of
+    :func:`compare.sampler.random_geometries` (jtpo only) drawn with ``seed``.
+
+    Two runs of equal studies compute the same numbers (timings aside). ``scenario_file``
+    names the file the base came from, for the command line only.
+    """
+
+    base: dict
+    T: tuple
+    L: tuple
+    schemes: tuple = SCHEMES
+    backends: tuple = DEFAULT_BACKENDS
+    starts: int = DEFAULT_STARTS
+    seed: int = 0
+    bound: bool = True
+    time_limit: float = DEFAULT_TIME_LIMIT
+    geometries: int = 0
+    scenario_file: str | None = dataclasses.field(default=None, compare=False)
+
+    def __post_init__(self):
+        # one study, one form: T and L sorted, without repeats
+        object.__setattr__(self, "T", tuple(sorted({float(t) for t in self.T})))
+        object.__setattr__(self, "L", tuple(sorted({float(v) for v in self.L})))
+        object.__setattr__(self, "schemes", tuple(s for s in SCHEMES if s in self.schemes))
+        rank = {b: i for i, b in enumerate(DEFAULT_BACKENDS)}
+        object.__setattr__(self, "backends", tuple(sorted(set(self.backends), key=lambda b: (rank.get(b, 99), b))))
+
+    def scenarios(self) -> list[Scenario]:
+        """The study's (T, L) scenarios, T outer; ValueError (naming T or L) for a bad one."""
+        base = Scenario.from_dict(self.base)
+        return [base.replace(T=T, L=L) for T in self.T for L in self.L]
+
+    def tasks(self) -> list[Task]:
+        """Every case of the study, in study order: the (T, L) cases, then the geometries."""
+        common = dict(starts=self.starts, seed=self.seed, bound=self.bound, time_limit=self.time_limit)
+        tasks = [Task(("case", i), s.to_dict(), self.schemes, self.backends, **common)
+                 for i, s in enumerate(self.scenarios())]
+        tasks += [Task(("geometry", j), g.to_dict(), ("jtpo",), self.backends, **common)
+                  for j, g in enumerate(random_geometries(self.geometries, self.seed))]
+        return tasks
+
+    def to_dict(self) -> dict:
+        """The study as JSON-ready data (L = inf as "inf"), with its :meth:`command`."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.compare}
+        d["T"], d["L"] = list(self.T), [fmt_L(v) if math.isinf(v) else v for v in self.L]
+        d["schemes"], d["backends"] = list(self.schemes), list(self.backends)
+        return {**d, "command": self.command()}
+
+    def command(self) -> str:
+        """The shortest ``python -m compare.gap`` command line that runs this study."""
+        paper = Scenario.paper().to_dict()
+        words = ["python -m compare.gap"]
+        if self.scenario_file is not None or self.base != paper:
+            words.append(f"--scenario {self.scenario_file or 'FILE.json'}")
+        base_T, base_L = float(self.base["T"]), Scenario.from_dict(self.base).L
+        default_T = DEFAULT_T if self.base == paper else (base_T,)
+        default_L = DEFAULT_L if self.base == paper else (base_L,)
+        if self.T != tuple(default_T):
+            words.append("--T " + " ".join(f"{t:g}" for t in self.T))
+        if self.L != tuple(default_L):
+            words.append("--L " + " ".join(fmt_L(v) for v in self.L))
+        for flag, value, default in (("--schemes", self.schemes, SCHEMES), ("--backends", self.backends,
+                                                                            DEFAULT_BACKENDS)):
+            if tuple(value) != tuple(default):
+                words.append(f"{flag} {' '.join(value)}")
+        for flag, value, default in (("--starts", self.starts, DEFAULT_STARTS), ("--seed", self.seed, 0),
+                                     ("--time-limit", self.time_limit, DEFAULT_TIME_LIMIT),
+                                     ("--geometries", self.geometries, 0)):
+            if value != default:
+                words.append(f"{flag} {value:g}")
+        if not self.bound:
+            words.append("--no-bound")
+        return " ".join(words)
 
 
 def compute_bound(scenario: Scenario, time_limit: float | None = None):
@@ -41,62 +145,86 @@ def bound_record(b) -> BoundRecord:
     return b if isinstance(b, BoundRecord) else BoundRecord.from_bound(b)
 
 
-def run_case(task: dict) -> dict:
+def run_case(task: Task) -> dict:
     """Solve every (scheme, backend) of one scenario; never raises for a solver failure."""
-    scenario = Scenario.from_dict(task["scenario"])
+    scenario = Scenario.from_dict(task.scenario)
     rows = []
     # the bound first: the global backend starts from it instead of computing it again
-    limit = task.get("time_limit", DEFAULT_TIME_LIMIT)
-    bound = compute_bound(scenario, limit) if task.get("bound", True) else None
-    for scheme in task["schemes"]:
-        for backend in task["backends"]:
+    limit = task.time_limit
+    bound = compute_bound(scenario, limit) if task.bound else None
+    for scheme in task.schemes:
+        for backend in task.backends:
             if backend == "global" and scheme != "jtpo":
                 continue   # the certificate is for the joint problem (7) only
             t0 = time.perf_counter()
             try:
-                kw = {"starts": task["starts"], "workers": 1} if backend in ("nlp", "global") else {}
+                kw = {"starts": task.starts, "workers": 1} if backend in ("nlp", "global") else {}
                 if backend == "global":
                     kw["time_limit"] = limit
                     if isinstance(bound, nlpsec.Bound) and math.isfinite(bound.value):
                         kw["bound"] = bound
-                sol = solve(scenario, backend=backend, scheme=scheme, seed=task["seed"], **kw)
+                sol = solve(scenario, backend=backend, scheme=scheme, seed=task.seed, **kw)
                 row = Row.from_solution(sol)
             except Exception as exc:  # a crash in one solve is that row's status
                 row = Row.crashed(scheme, backend, exc, time.perf_counter() - t0)
             rows.append(row)
-    return case_record(task["key"], task["scenario"], rows, None if bound is None else bound_record(bound),
-                       task.get("extra"))
+    return case_record(list(task.key), task.scenario, rows, None if bound is None else bound_record(bound))
 
 
-def completed_cases(tasks: list[dict], workers: int | None = None, scheduler: str | None = None):
-    """Each case's record as it finishes: on local worker processes
-    (:func:`nlpsec.parallel.iter_tasks`, which never re-imports ``__main__`` and kills its
-    workers when the iteration is interrupted), or on the Dask cluster at ``scheduler``.
-    A case whose worker failed is logged and skipped; the others go on."""
-    if not scheduler:
-        for i, res in iter_tasks(run_case, tasks, workers):
-            if isinstance(res, TaskError):
-                log.warning("case %s failed: %s", tasks[i]["key"], res.message)
-            else:
-                yield res
-        return
+@dataclasses.dataclass(frozen=True)
+class CaseFailure:
+    """A case that the machinery lost (its worker died, the task could not run): never a
+    solver status. ``key`` as in :class:`Task`; ``reason`` says what happened."""
+
+    key: tuple
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"key": list(self.key), "reason": self.reason}
+
+
+#: How long to wait for a Dask scheduler to answer (``distributed.Client``'s timeout).
+CONNECT_TIMEOUT = "10s"
+
+
+def connect(address: str, timeout: str | None = None):
+    """A ``distributed.Client`` of the scheduler at ``address``, waiting ``timeout``
+    (default :data:`CONNECT_TIMEOUT`); raises what ``distributed`` raises when it cannot
+    connect (OSError, TimeoutError)."""
     from distributed import Client  # an optional dependency: the caller checked that it is installed
 
-    client = Client(scheduler, timeout="10s")
-    executor = client.get_executor()
-    futures = []
+    return Client(address, timeout=timeout or CONNECT_TIMEOUT, set_as_default=False)
+
+
+def local_cases(tasks: list[Task], workers: int | None = None):
+    """Each case's record (or :class:`CaseFailure`) as it finishes, on local worker
+    processes (:func:`nlpsec.parallel.iter_tasks`, which never re-imports ``__main__``
+    and kills its workers when the iteration is interrupted)."""
+    for i, res in iter_tasks(run_case, tasks, workers):
+        if isinstance(res, TaskError):
+            log.warning("case %s failed: %s", tasks[i].key, res.message)
+            yield CaseFailure(tasks[i].key, res.message)
+        else:
+            yield res
+
+
+def dask_cases(client, tasks: list[Task]):
+    """Each case's record (or :class:`CaseFailure`) as it finishes, on the Dask cluster
+    of ``client``; the futures left are cancelled when the iteration stops."""
+    from distributed import as_completed
+
+    futures = {}
     try:
-        futures = [executor.submit(run_case, t) for t in tasks]
-        for fut in cf.as_completed(futures):
+        for t in tasks:
+            futures[client.submit(run_case, t, pure=False)] = t
+        for fut in as_completed(list(futures), loop=client.loop):
             try:
                 yield fut.result()
             except Exception as exc:  # a worker died: its case is lost, the rest go on
-                log.warning("a case failed: %s", exc)
+                log.warning("case %s failed: %s", futures[fut].key, exc)
+                yield CaseFailure(futures[fut].key, f"{type(exc).__name__}: {exc}")
     finally:
-        for f in futures:
-            f.cancel()
-        executor.shutdown(wait=False)  # Dask's executor has no cancel_futures
-        client.close()
+        client.cancel(list(futures))
 
 
 def case_line(case: dict) -> str:

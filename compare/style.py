@@ -100,10 +100,16 @@ def shade(scheme: str, i: int, n: int) -> str:
 
 def percent_log_axis(ax) -> None:
     """A log y axis in % with plain tick labels (0.1, 1, 10 rather than 10^-1 ...)."""
+    import math
+
     from matplotlib.ticker import FuncFormatter
+
+    def minor(y, _):   # 2 and 5 times a power of ten, so a span of under a decade still reads
+        return f"{y:.10g}" if y > 0 and round(y / 10 ** math.floor(math.log10(y)), 6) in (2.0, 5.0) else ""
 
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:.10g}"))
+    ax.yaxis.set_minor_formatter(FuncFormatter(minor))
 
 
 def wrap(text: str, width_in: float) -> str:

@@ -25,10 +25,11 @@ import sys
 
 from . import SCHEMES, solve
 from .backends import BACKENDS
-from .scenario import Scenario
+from .scenario import EPS_MAX, Scenario
 
 __all__ = ["main", "build_parser", "OneLineParser", "HelpFormatter", "configure_logging",
-           "parse_blocklength", "positive_int", "nonneg_int", "positive_float"]
+           "parse_blocklength", "positive_int", "nonneg_int", "positive_float", "read_scenario_file",
+           "scenario_error_option"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -147,8 +148,8 @@ _HELP = {
     "T": "flight period T [s]", "dt": "slot length [s]; T / dt must be an integer >= 2",
     "L": "blocklength [channel uses], or inf", "H": "flight altitude H [m]", "v_max": "maximum speed [m/s]",
     "p_max_dbm": "peak power P_max [dBm]", "p_avg_dbm": "average power P_bar [dBm] (default: P_max / 2)",
-    "xi0_db": "reference SNR xi0 [dB re 1/W]", "eps_bob": "decoding error probability at Bob, in (0, 1)",
-    "eps_eve": "information leakage at Eve, in (0, 1)", "bob": "Bob's position [m]",
+    "xi0_db": "reference SNR xi0 [dB re 1/W]", "eps_bob": f"decoding error probability at Bob, in (0, {EPS_MAX:g})",
+    "eps_eve": f"information leakage at Eve, in (0, {EPS_MAX:g})", "bob": "Bob's position [m]",
     "eve": "Eve's position [m]", "q_start": "UAV start position [m]", "q_end": "UAV end position [m]",
 }
 
@@ -176,37 +177,44 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
             g.add_argument(opt, dest=f.name, type=kind, help=text)
 
 
+def read_scenario_file(parser: argparse.ArgumentParser, path: str) -> dict:
+    """The Scenario fields in the JSON file ``path`` (``Scenario.to_json`` format, any
+    subset of the fields); an unreadable file, bad JSON or an unknown field is
+    ``parser.error`` on ``--scenario``. The values are checked by ``Scenario`` itself."""
+    try:
+        with open(path) as fh:
+            text = fh.read()
+    except OSError as exc:
+        parser.error(f"argument --scenario: cannot read {path}: {exc.strerror or exc}")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        parser.error(f"argument --scenario: {path} is not valid JSON ({exc})")
+    if not isinstance(data, dict):
+        parser.error(f"argument --scenario: {path} must hold a JSON object of Scenario fields")
+    unknown = sorted(set(data) - set(SCENARIO_OPTIONS))
+    if unknown:
+        parser.error(f"argument --scenario: {path}: unknown Scenario fields {unknown}; "
+                     f"valid fields are {sorted(SCENARIO_OPTIONS)}")
+    return data
+
+
 def scenario_from_args(parser: argparse.ArgumentParser, args) -> Scenario:
     """The scenario the options describe; a bad value is ``parser.error`` naming its option."""
-    data: dict = {}
-    if args.scenario:
-        try:
-            with open(args.scenario) as fh:
-                text = fh.read()
-        except OSError as exc:
-            parser.error(f"argument --scenario: cannot read {args.scenario}: {exc.strerror or exc}")
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            parser.error(f"argument --scenario: {args.scenario} is not valid JSON ({exc})")
-        if not isinstance(data, dict):
-            parser.error(f"argument --scenario: {args.scenario} must hold a JSON object of Scenario fields")
-        unknown = sorted(set(data) - set(SCENARIO_OPTIONS))
-        if unknown:
-            parser.error(f"argument --scenario: {args.scenario}: unknown Scenario fields {unknown}; "
-                         f"valid fields are {sorted(SCENARIO_OPTIONS)}")
+    data = read_scenario_file(parser, args.scenario) if args.scenario else {}
     flags = {name: getattr(args, name) for name in SCENARIO_OPTIONS if getattr(args, name) is not None}
     try:
         return Scenario.from_dict({**data, **flags})
     except (ValueError, TypeError) as exc:
         if getattr(args, "debug", False):
             raise
-        parser.error(f"argument {_option_of(str(exc), flags, bool(args.scenario))}: {exc}")
+        parser.error(f"argument {scenario_error_option(str(exc), flags, bool(args.scenario))}: {exc}")
 
 
-def _option_of(message: str, flags: dict, from_file: bool) -> str:
-    """The option to blame for a Scenario error: the first field the message names that
-    was given as a flag; else ``--scenario`` when a file was read; else the first field."""
+def scenario_error_option(message: str, flags, from_file: bool) -> str:
+    """The option to blame for a Scenario error ``message``: the first field it names
+    that is in ``flags`` (the fields given as options); else ``--scenario`` when a file
+    was read; else the first field it names."""
     named = sorted((m.start(), name) for name in SCENARIO_OPTIONS
                    for m in [re.search(rf"(?<![\w]){re.escape(name)}(?![\w])", message)] if m)
     for _, name in named:

@@ -11,6 +11,7 @@ import time
 import pytest
 
 from compare import gap
+from compare_fixtures import tiny_file  # noqa: F401  (a fixture)
 from nlpsec import Scenario
 from nlpsec.cli import main as cli_main
 
@@ -53,12 +54,13 @@ def _default_sigint() -> None:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_signal_stops_workers_and_keeps_finished_cases(tmp_path, sig, code):
-    # T = 60 s finishes first (its bound is quick); T = 42 and 40 s (the pivot search
-    # of the bound) are still running on both workers when the signal arrives
+def test_signal_stops_workers_and_keeps_finished_cases(tmp_path, sig, code, tiny_file):
+    # T = 12 s (N = 12) finishes first, in well under a second; T = 600 and 601 s (the
+    # bound at N = 600 takes seconds) are still running on both workers when the signal arrives
     proc = subprocess.Popen(
-        [sys.executable, "-m", "compare.gap", "--T", "60", "42", "40", "--L", "400", "--schemes", "jtpo",
-         "--starts", "1", "--workers", "2", "--no-figures", "--out", str(tmp_path)],
+        [sys.executable, "-m", "compare.gap", "--scenario", str(tiny_file), "--T", "12", "600", "601",
+         "--schemes", "jtpo", "--backends", "nlp", "--starts", "1", "--workers", "2", "--no-figures",
+         "--out", str(tmp_path)],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV, cwd=tmp_path,
         preexec_fn=_default_sigint)
     try:
@@ -81,7 +83,7 @@ def test_signal_stops_workers_and_keeps_finished_cases(tmp_path, sig, code):
         err += proc.stderr.read()
         assert "1 of 3 cases finished" in err and "Traceback" not in err
         doc = json.loads((tmp_path / "gap.json").read_text())
-        assert [c["scenario"]["T"] for c in doc["cases"]] == [60.0]
+        assert [c["scenario"]["T"] for c in doc["cases"]] == [12.0]
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -201,6 +203,17 @@ def test_cli_bound(tmp_path, capsys, shared_bounds):   # one bound, three output
     assert json.loads(out.read_text())["value"] == doc["value"]
 
 
+def test_help_gives_the_ranges_the_scenario_enforces(capsys):
+    from nlpsec.scenario import EPS_MAX
+
+    with pytest.raises(SystemExit):
+        cli_main(["solve", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert text.count(f"in (0, {EPS_MAX:g})") == 2   # eps_bob and eps_eve
+    with pytest.raises(ValueError, match="eps_bob"):
+        Scenario.paper(eps_bob=EPS_MAX)
+
+
 def test_help_prints_each_default_once(capsys):
     for fn, argv in ((gap.main, ["--help"]), (cli_main, ["solve", "--help"]), (cli_main, ["bound", "--help"])):
         with pytest.raises(SystemExit):
@@ -225,16 +238,20 @@ def test_verbose_logs_the_package(capsys):
 
 
 # ---- output directory -----------------------------------------------------------------
-def test_only_the_default_study_writes_to_results():
-    args = gap.build_parser().parse_args([])
-    assert gap.output_dir(args, gap.DEFAULT_T, gap.DEFAULT_L) == gap.DEFAULT_OUT
+def _out(argv):
+    parser = gap.build_parser()
+    args = parser.parse_args(argv)
+    return gap.output_dir(args, gap.study_from_args(parser, args, argv))
+
+
+def test_only_the_default_study_writes_to_results(tiny_file):
+    assert _out([]) == gap.DEFAULT_OUT
+    assert _out(["--T", *map(str, gap.DEFAULT_T), "--backends", "global", "sca", "nlp"]) == gap.DEFAULT_OUT
     for argv in (["--quick"], ["--T", "42"], ["--starts", "8"], ["--seed", "1"], ["--schemes", "jtpo"],
-                 ["--backends", "nlp"], ["--no-bound"], ["--geometries", "3"]):
-        args = gap.build_parser().parse_args(argv)
-        Ts = args.T or (gap.QUICK_T if args.quick else gap.DEFAULT_T)
-        assert gap.output_dir(args, Ts, gap.DEFAULT_L) == gap.QUICK_OUT, argv
-    args = gap.build_parser().parse_args(["--quick", "--out", "elsewhere"])
-    assert str(gap.output_dir(args, gap.QUICK_T, gap.QUICK_L)) == "elsewhere"
+                 ["--backends", "nlp", "sca"], ["--no-bound"], ["--geometries", "3"], ["--time-limit", "5"]):
+        assert _out(argv) == gap.QUICK_OUT, argv
+    assert str(_out(["--quick", "--out", "elsewhere"])) == "elsewhere"
+    assert _out(["--scenario", str(tiny_file)]) == gap.DEFAULT_OUT / "tiny"
 
 
 def test_quick_selection_writes_to_results_quick(tmp_path, monkeypatch):

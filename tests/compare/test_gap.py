@@ -2,49 +2,160 @@
 
 import csv
 import json
+import socket
 
 import pytest
 
-from compare import gap, io, records, sampler, study
+from compare import gap, io, records, study
+from compare_fixtures import tiny_file  # noqa: F401  (a fixture)
 
 FIGURE_STEMS = ("fig2_trajectories", "fig3_power_speed", "fig4_aesr_vs_T", "fig5_blocklength_effect",
                 "gap_vs_T", "certified_gap_vs_T", "multistart")
 ALL_FIGURES = {f"{stem}.{ext}" for stem in FIGURE_STEMS for ext in ("png", "pdf")}
-# one L: every figure but fig5, which compares blocklengths
-EXPECTED_FIGURES = {name for name in ALL_FIGURES if not name.startswith("fig5")}
+TABLES = ("gap.csv", "gap.json", "gap.md", "against_paper.md")
 
 
-def test_tiny_study_writes_every_file(tmp_path, capsys, shared_bounds):
-    out = tmp_path / "res"
-    rc = gap.main(["--T", "60", "--L", "400", "--starts", "2", "--workers", "2", "--out", str(out)])
-    assert rc == 0
-    assert {"gap.csv", "gap.json", "gap.md"} <= {p.name for p in out.iterdir()}
-    assert EXPECTED_FIGURES <= {p.name for p in out.iterdir()}
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory, tiny_file):
+    """The study of a user's own scenario file: two T, two L, every scheme and backend
+    (nlp, sca, global), 2 starts, in this process; its output folder and what it printed."""
+    out = tmp_path_factory.mktemp("tiny")
+    argv = ["--scenario", str(tiny_file), "--T", "12", "14", "--L", "400", "1000", "--starts", "2",
+            "--workers", "1", "--out", str(out)]
+    return out, argv
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tiny_study):
+    import contextlib
+    import io as stdio
+
+    out, argv = tiny_study
+    buf = stdio.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert gap.main(argv) == 0
+    return out, buf.getvalue()
+
+
+def test_a_users_scenario_gets_nlp_sca_and_global_rows(tiny_run, tiny_file):
+    out, printed = tiny_run
     rows = list(csv.DictReader((out / "gap.csv").open()))
     assert list(rows[0]) == io.CSV_COLUMNS
-    assert len(rows) == 3 * 2  # schemes x backends
-    assert {(r["scheme"], r["backend"]) for r in rows} == {(s, b) for s in ("jtpo", "poft", "ftp-inf") for b in ("nlp", "sca")}
+    want = {(s, b) for s in ("jtpo", "poft", "ftp-inf") for b in ("nlp", "sca")} | {("jtpo", "global")}
+    for T in ("12", "14"):
+        for L in ("400", "1000"):
+            assert {(r["scheme"], r["backend"]) for r in rows if (r["T"], r["L"]) == (T, L)} == want
     for r in rows:
-        assert r["status"] in ("local_optimum", "inaccurate", "optimal")
-        assert float(r["aesr"]) > 0.7
-        assert r["gap_pct"] != ""
-        # the certified bound is above every design, so every certified gap is >= 0
-        assert float(r["upper_bound"]) >= float(r["aesr"])
+        assert r["status"] in (("optimal",) if r["backend"] == "global" else ("local_optimum", "inaccurate"))
+        # the tightest certified bound is above every design, so every certified gap is >= 0
+        assert float(r["upper_bound"]) >= float(r["aesr"]) > 0.5
+        assert r["bound_from"] in ("upper_bound", "global")
         assert float(r["certified_gap"]) == pytest.approx(
             100 * (float(r["upper_bound"]) - float(r["aesr"])) / float(r["upper_bound"]), abs=1e-4)
-        assert float(r["certified_gap"]) >= 0.0
     doc = json.loads((out / "gap.json").read_text())
-    assert doc["cases"][0]["bound"]["status"] == "optimal"
-    assert "cert. gap nlp [%]" in (out / "gap.md").read_text()
-    assert doc["provenance"]["seed"] == 0 and doc["provenance"]["starts"] == 2
-    assert "casadi" in doc["provenance"]["versions"]
-    assert doc["cases"][0]["scenario"]["T"] == 60.0
-    assert "| T [s] |" in (out / "gap.md").read_text()
-    printed = capsys.readouterr().out
-    assert "jtpo" in printed
-    assert "figures not drawn: blocklength_effect: needs two or more L values" in printed  # said, not silent
-    assert (out / "against_paper.md").read_text().startswith("## Against the paper")
+    for c in doc["cases"]:   # the tightest of the two certified bounds, no looser
+        g = next(r for r in c["rows"] if r["backend"] == "global")
+        assert c["rows"][0]["upper_bound"] == min(c["bound"]["value"], g["design_bound"])
+    assert [(c["scenario"]["T"], c["scenario"]["L"]) for c in doc["cases"]] == [
+        (12.0, 400.0), (12.0, 1000.0), (14.0, 400.0), (14.0, 1000.0)]
+    assert doc["cases"][0]["scenario"]["q_start"] == [20.0, 30.0]   # the file's geometry
+    assert doc["study"]["command"] == f"python -m compare.gap --scenario {tiny_file} --T 12 14 --L 400 1000 --starts 2"
+    assert "4 of 4 cases in" in printed
+    assert "figures not drawn" not in printed   # two L: every figure
+    assert ALL_FIGURES <= {p.name for p in out.iterdir()}
     assert not list(out.glob(".*tmp*"))  # no temporary files left behind
+
+
+def test_gap_md_opens_with_the_answer(tiny_run):
+    out, printed = tiny_run
+    md = (out / "gap.md").read_text()
+    assert md.index("## The answer") < md.index("## JTPO, every case") < md.index("## POFT and FTP-Inf")
+    answer = md[md.index("## The answer"):md.index("## JTPO, every case")]
+    for head in ("| L | cases |", "NLP median [%]", "NLP worst [%]", "SCA median [%]", "SCA worst [%]"):
+        assert head in answer
+    assert answer.count("\n| 400 | 2 |") == 1 and answer.count("\n| 1000 | 2 |") == 1
+    # every gap column says what it is measured against; every status says its backend
+    assert "NLP below bound [%]" in md and "SCA below JTPO bound [%]" in md and "SCA below NLP [%]" in md
+    assert "| status NLP | status SCA | status global |" in md
+    assert "joint problem" in md and "nlpsec.upper_bound" in md
+    assert "NLP median [%]" in printed   # the terminal gets the answer too
+
+
+def test_tables_hold_no_timing(tiny_run):
+    out, _ = tiny_run
+    for name in TABLES:
+        text = (out / name).read_text()
+        assert "wall_time" not in text and not any(f"time {b}" in text.lower() for b in ("nlp", "sca", "global"))
+    run = json.loads((out / io.RUN_FILE).read_text())
+    assert run["commit"] and run["date"] and run["machine"]["cpus"] >= 1
+    assert run["timings"]["nlp"]["count"] == 4 * 3 and len(run["cases"]) == 4
+    assert all(v >= 0 for c in run["cases"] for v in c["rows_s"].values())
+
+
+def test_a_rerun_reproduces_the_tables(tiny_study, tiny_run, capsys):
+    # byte for byte, timings and provenance aside (they go to run.json); the figures are
+    # drawn from these tables, test_replot_redraws_from_gap_json checks they are the same too
+    out, argv = tiny_study
+    before = {name: (out / name).read_bytes() for name in TABLES}
+    run_before = json.loads((out / io.RUN_FILE).read_text())
+    assert gap.main(argv + ["--no-figures"]) == 0
+    assert {name: (out / name).read_bytes() for name in TABLES} == before
+    assert json.loads((out / io.RUN_FILE).read_text())["date"] >= run_before["date"]
+
+
+def test_figures_print_size_and_fonts(tiny_run):
+    from PIL import Image
+
+    from compare import style
+
+    out, _ = tiny_run
+    for stem in FIGURE_STEMS:
+        w, h = Image.open(out / f"{stem}.png").size
+        width_in = w / style.DPI
+        assert min(abs(width_in - style.ONE_COLUMN), abs(width_in - style.TWO_COLUMN)) < 0.02, (stem, width_in)
+    assert (out / "fig2_trajectories.pdf").read_bytes().startswith(b"%PDF")
+    assert style.RC["font.size"] >= 8 and all(v >= 8 for k, v in style.RC.items() if k.endswith("size")
+                                              and isinstance(v, (int, float)) and "marker" not in k)
+
+
+def test_replot_redraws_from_gap_json(tiny_run, tmp_path, capsys):
+    import shutil
+
+    out, _ = tiny_run
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    shutil.copy(out / "gap.json", copy / "gap.json")
+    assert gap.main(["--replot", str(copy)]) == 0   # solves nothing
+    assert ALL_FIGURES | {"against_paper.md"} <= {p.name for p in copy.iterdir()}
+    for name in ALL_FIGURES:
+        assert (copy / name).read_bytes() == (out / name).read_bytes(), name
+    assert "figures not drawn" not in capsys.readouterr().out
+
+
+def test_scenario_file_default_out_is_named_after_it(tiny_file, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert gap.main(["--scenario", str(tiny_file), "--schemes", "jtpo", "--backends", "sca", "--no-bound",
+                     "--no-figures"]) == 0
+    rows = list(csv.DictReader((tmp_path / "results" / "tiny" / "gap.csv").open()))
+    assert [(r["T"], r["L"], r["backend"]) for r in rows] == [("12", "400", "sca")]   # the file's T and L
+    assert not (tmp_path / "results" / "gap.csv").exists()
+
+
+def test_bad_scenario_files_exit_2_naming_the_option(tmp_path, capsys):
+    cases = {"bad.json": ("{nope", "not valid JSON"), "unknown.json": ('{"T": 60, "frob": 1}', "frob"),
+             "value.json": ('{"T": -60}', "T must be > 0")}
+    for name, (text, match) in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(SystemExit) as exc:
+            gap.main(["--scenario", str(tmp_path / name), "--out", str(tmp_path / "o")])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "argument --scenario: " in err and match in err, err
+    (tmp_path / "ok.json").write_text('{"T": 12, "q_start": [20, 30], "q_end": [20, -30]}')
+    with pytest.raises(SystemExit):
+        gap.main(["--scenario", str(tmp_path / "ok.json"), "--T", "3", "--out", str(tmp_path / "o")])
+    assert "argument --T: " in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_gap_definition():
@@ -55,8 +166,56 @@ def test_gap_definition():
     assert records.certified_gap(None, 0.5) is None and records.certified_gap(1.0, None) is None
 
 
-def test_no_bound_leaves_the_columns_empty(tmp_path):
-    rc = gap.main(["--T", "42", "--L", "400", "--schemes", "jtpo", "--backends", "sca", "--no-bound",
+def _bounded(value, global_bound=None, aesr=0.9):
+    rows = [{"scheme": "jtpo", "backend": "nlp", "aesr": aesr}]
+    if global_bound is not None:
+        rows.append({"scheme": "jtpo", "backend": "global", "aesr": aesr, "design_bound": global_bound})
+    return {"key": ["case", 0], "scenario": {"T": 60.0, "L": 400.0}, "rows": rows,
+            "bound": None if value is None else {"value": value, "status": "optimal"}}
+
+
+def test_the_gap_is_against_the_tightest_bound():
+    assert records.case_bound(_bounded(1.0, 0.95)) == 0.95
+    assert records.bound_source(_bounded(1.0, 0.95)) == "global"
+    assert records.case_bound(_bounded(0.95, 1.0)) == 0.95
+    assert records.bound_source(_bounded(0.95, 1.0)) == "upper_bound"
+    assert records.bound_source(_bounded(0.95, 0.95)) == "upper_bound"   # a tie: the global backend started there
+    assert records.bound_source(_bounded(None, 0.95)) == "global"
+    assert records.case_bound(_bounded(None)) is None and records.bound_source(_bounded(None)) is None
+    case = _bounded(1.0, 0.95)
+    records.add_gaps(case)
+    assert case["rows"][0]["certified_gap"] == pytest.approx(100 * (0.95 - 0.9) / 0.95)
+    (answer,) = records.answer_stats([_bounded(1.0, 0.95, aesr=0.9), _bounded(1.0, None, aesr=0.99)])
+    assert answer["certified"]["nlp"]["worst_pct"] == pytest.approx(100 * 0.05 / 0.95)
+    assert answer["certified"]["nlp"]["count"] == 2 and answer["bound_from"] == {"global": 1, "upper_bound": 1}
+
+
+def test_random_geometries_are_deterministic_per_seed():
+    from compare import sampler
+
+    geos = sampler.random_geometries(3, seed=1)
+    assert len(geos) == 3 and geos[0].bob != geos[1].bob
+    assert sampler.random_geometries(3, seed=1) == geos
+    assert sampler.random_geometries(3, seed=2) != geos
+
+
+def test_study_order_whatever_the_finishing_order():
+    cases = [{"key": k} for k in (["geometry", 1], ["case", 10], ["geometry", 0], ["case", 2])]
+    assert [c["key"] for c in records.study_order(cases)] == [["case", 2], ["case", 10], ["geometry", 0],
+                                                              ["geometry", 1]]
+
+
+def test_the_default_study_is_the_papers_sweep_with_global():
+    s = study.Study(base=__import__("nlpsec").Scenario.paper().to_dict(), T=study.DEFAULT_T, L=study.DEFAULT_L)
+    assert s.backends == ("nlp", "sca", "global") and len(s.tasks()) == 30
+    assert s.command() == "python -m compare.gap"
+    assert study.Study(base=s.base, T=(60, 42, 60), L=(400,)).T == (42.0, 60.0)   # one form
+    assert study.Study(base=s.base, T=(42,), L=(400,), starts=8).command() == (
+        "python -m compare.gap --T 42 --L 400 --starts 8")
+
+
+def test_no_bound_leaves_the_columns_empty(tmp_path, tiny_file):
+    rc = gap.main(["--scenario", str(tiny_file), "--schemes", "jtpo", "--backends", "sca", "--no-bound",
                    "--no-figures", "--out", str(tmp_path)])
     assert rc == 0
     rows = list(csv.DictReader((tmp_path / "gap.csv").open()))
@@ -100,73 +259,34 @@ def test_unwritable_out(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
-def test_geometry_study(tmp_path, shared_bounds):
-    geos = sampler.random_geometries(3, seed=1)
-    assert len(geos) == 3 and geos[0].bob != geos[1].bob
-    assert sampler.random_geometries(3, seed=1) == geos
-    # in this process (--workers 1), so the paper case's bound is the session's (test_bound's)
-    rc = gap.main(["--T", "42", "--L", "400", "--schemes", "jtpo", "--starts", "2", "--geometries", "2",
-                   "--workers", "1", "--no-figures", "--out", str(tmp_path)])
-    assert rc == 0
-    doc = json.loads((tmp_path / "gap.json").read_text())
-    assert len(doc["geometries"]) == 2
-    assert doc["geometry_stats"]["count"] <= 2
-    for c in doc["geometries"]:   # random Bob and Eve: the bound still covers every design
-        assert all(r["aesr"] <= c["bound"]["value"] for r in c["rows"] if r["aesr"] is not None)
+def test_an_unreachable_scheduler_leaves_nothing_behind(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    with socket.socket() as sock:   # a port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    monkeypatch.setattr(study, "CONNECT_TIMEOUT", "1s")
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit) as exc:
+        gap.main(["--quick", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "argument --scheduler: cannot reach" in err and "check the address" in err
+    assert not out.exists()
 
 
-def test_dask_cluster_gives_the_same_results(tmp_path):
+def test_dask_cluster_gives_the_same_tables(tmp_path, tiny_file):
     distributed = pytest.importorskip("distributed")
     local, remote = tmp_path / "local", tmp_path / "dask"
-    # one case is one task on the cluster whatever the schemes: one scheme, both backends
-    base = ["--T", "42", "--L", "400", "--schemes", "jtpo", "--starts", "2", "--no-figures", "--no-bound"]
+    # several cases on two workers: they finish in any order, the tables are in study order
+    base = ["--scenario", str(tiny_file), "--T", "12", "16", "20", "--L", "400", "--schemes", "jtpo",
+            "--backends", "nlp", "sca", "--starts", "2", "--no-figures"]
     assert gap.main(base + ["--workers", "1", "--out", str(local)]) == 0
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         assert gap.main(base + ["--scheduler", cluster.scheduler_address, "--out", str(remote)]) == 0
-
-    def values(path):
-        return [(r["T"], r["L"], r["scheme"], r["backend"], r["aesr"], r["status"])
-                for r in csv.DictReader((path / "gap.csv").open())]
-
-    assert values(local) == values(remote)
-
-
-@pytest.fixture(scope="module")
-def two_L_study(tmp_path_factory):
-    """A small study away from the paper's cases: T = 50 s, L = 100 and 1000, 2 starts."""
-    out = tmp_path_factory.mktemp("two_L")
-    assert gap.main(["--T", "50", "--L", "100", "1000", "--starts", "2", "--workers", "2", "--out", str(out)]) == 0
-    return out
-
-
-@pytest.mark.slow  # about 26 s on 2 busy cores: a 2-case study, then a replot
-def test_every_figure_for_a_non_default_selection(two_L_study, capsys):
-    out = two_L_study
-    assert ALL_FIGURES <= {p.name for p in out.iterdir()}
-    for name in ALL_FIGURES:
-        assert (out / name).stat().st_size > 1000, name
-    assert (out / "fig2_trajectories.pdf").read_bytes().startswith(b"%PDF")
-    # --replot redraws everything from gap.json alone, without solving
-    for name in ALL_FIGURES | {"against_paper.md"}:
-        (out / name).unlink()
-    assert gap.main(["--replot", str(out)]) == 0
-    assert ALL_FIGURES | {"against_paper.md"} <= {p.name for p in out.iterdir()}
-    assert "figures not drawn" not in capsys.readouterr().out
-
-
-@pytest.mark.slow  # shares the study of the test above
-def test_figures_print_size_and_fonts(two_L_study):
-    from PIL import Image
-
-    from compare import style
-
-    for stem in FIGURE_STEMS:
-        w, h = Image.open(two_L_study / f"{stem}.png").size
-        width_in = w / style.DPI
-        assert min(abs(width_in - style.ONE_COLUMN), abs(width_in - style.TWO_COLUMN)) < 0.02, (stem, width_in)
-    assert style.RC["font.size"] >= 8 and all(v >= 8 for k, v in style.RC.items() if k.endswith("size")
-                                              and isinstance(v, (int, float)) and "marker" not in k)
+    for name in ("gap.csv", "gap.json", "gap.md"):
+        assert (local / name).read_bytes() == (remote / name).read_bytes(), name
+    assert json.loads((remote / io.RUN_FILE).read_text())["executor"].startswith("dask tcp://")
 
 
 def test_replot_without_a_study(tmp_path):
