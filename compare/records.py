@@ -128,14 +128,6 @@ class Row:
         return dataclasses.asdict(self)
 
 
-def _bound_result(b, name: str):
-    """One of the bound's reported results (``dual_value``, ``pivot_slot``): an attribute
-    of the Bound where it has one, else its ``params`` entry, else None."""
-    if hasattr(b, name):
-        return getattr(b, name)
-    return (getattr(b, "params", None) or {}).get(name)
-
-
 @dataclasses.dataclass(frozen=True)
 class BoundRecord:
     """What :func:`nlpsec.upper_bound` gave for a case: ``value`` [bits/channel use]
@@ -156,7 +148,7 @@ class BoundRecord:
         """The record of a :class:`nlpsec.Bound`."""
         return cls(value=b.value if math.isfinite(b.value) else None, status=b.status, message=b.message,
                    lam=b.lam, boxes=b.boxes, wall_time=b.wall_time,
-                   dual_value=_bound_result(b, "dual_value"), pivot_slot=_bound_result(b, "pivot_slot"))
+                   dual_value=b.dual_value, pivot_slot=None if b.pivot is None else b.pivot.slot)
 
     @classmethod
     def crashed(cls, exc: BaseException, wall_time: float) -> "BoundRecord":

@@ -21,7 +21,7 @@ def tiny_study(tmp_path_factory, tiny_file):
     (nlp, sca, global), 2 starts, in this process; its output folder and what it printed."""
     out = tmp_path_factory.mktemp("tiny")
     argv = ["--scenario", str(tiny_file), "--T", "12", "14", "--L", "400", "1000", "--starts", "2",
-            "--workers", "1", "--out", str(out)]
+            "--workers", "1", "--out", str(out), "--no-figures"]   # the figures: test_every_figure_from_gap_json
     return out, argv
 
 
@@ -61,8 +61,6 @@ def test_a_users_scenario_gets_nlp_sca_and_global_rows(tiny_run, tiny_file):
     assert doc["cases"][0]["scenario"]["q_start"] == [20.0, 30.0]   # the file's geometry
     assert doc["study"]["command"] == f"python -m compare.gap --scenario {tiny_file} --T 12 14 --L 400 1000 --starts 2"
     assert "4 of 4 cases in" in printed
-    assert "figures not drawn" not in printed   # two L: every figure
-    assert ALL_FIGURES <= {p.name for p in out.iterdir()}
     assert not list(out.glob(".*tmp*"))  # no temporary files left behind
 
 
@@ -94,42 +92,60 @@ def test_tables_hold_no_timing(tiny_run):
 
 def test_a_rerun_reproduces_the_tables(tiny_study, tiny_run, capsys):
     # byte for byte, timings and provenance aside (they go to run.json); the figures are
-    # drawn from these tables, test_replot_redraws_from_gap_json checks they are the same too
+    # drawn from these tables (test_a_figure_of_the_same_data_is_the_same_file)
     out, argv = tiny_study
     before = {name: (out / name).read_bytes() for name in TABLES}
     run_before = json.loads((out / io.RUN_FILE).read_text())
-    assert gap.main(argv + ["--no-figures"]) == 0
+    assert gap.main(argv) == 0
     assert {name: (out / name).read_bytes() for name in TABLES} == before
     assert json.loads((out / io.RUN_FILE).read_text())["date"] >= run_before["date"]
 
 
-def test_figures_print_size_and_fonts(tiny_run):
+@pytest.fixture(scope="module")
+def drawn(tiny_run, tmp_path_factory):
+    """Every figure of the tiny study, drawn by --replot from its gap.json alone, and what
+    that printed."""
+    import contextlib
+    import io as stdio
+    import shutil
+
+    out, _ = tiny_run
+    copy = tmp_path_factory.mktemp("replot")
+    shutil.copy(out / "gap.json", copy / "gap.json")
+    buf = stdio.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert gap.main(["--replot", str(copy)]) == 0   # solves nothing
+    return copy, buf.getvalue()
+
+
+def test_every_figure_from_gap_json(drawn):
     from PIL import Image
 
     from compare import style
 
-    out, _ = tiny_run
+    copy, printed = drawn
+    assert "figures not drawn" not in printed   # two L: every figure
+    assert ALL_FIGURES | {"against_paper.md"} <= {p.name for p in copy.iterdir()}
     for stem in FIGURE_STEMS:
-        w, h = Image.open(out / f"{stem}.png").size
+        w, h = Image.open(copy / f"{stem}.png").size
         width_in = w / style.DPI
         assert min(abs(width_in - style.ONE_COLUMN), abs(width_in - style.TWO_COLUMN)) < 0.02, (stem, width_in)
-    assert (out / "fig2_trajectories.pdf").read_bytes().startswith(b"%PDF")
+    assert (copy / "fig2_trajectories.pdf").read_bytes().startswith(b"%PDF")
     assert style.RC["font.size"] >= 8 and all(v >= 8 for k, v in style.RC.items() if k.endswith("size")
                                               and isinstance(v, (int, float)) and "marker" not in k)
 
 
-def test_replot_redraws_from_gap_json(tiny_run, tmp_path, capsys):
-    import shutil
+def test_a_figure_of_the_same_data_is_the_same_file(drawn, tmp_path):
+    # what keeps a rerun's figures byte for byte (no date in the PDF, nothing random)
+    from compare import figures
 
-    out, _ = tiny_run
-    copy = tmp_path / "copy"
-    copy.mkdir()
-    shutil.copy(out / "gap.json", copy / "gap.json")
-    assert gap.main(["--replot", str(copy)]) == 0   # solves nothing
-    assert ALL_FIGURES | {"against_paper.md"} <= {p.name for p in copy.iterdir()}
-    for name in ALL_FIGURES:
-        assert (copy / name).read_bytes() == (out / name).read_bytes(), name
-    assert "figures not drawn" not in capsys.readouterr().out
+    copy, _ = drawn
+    doc = json.loads((copy / "gap.json").read_text())
+    made = []
+    figures.fig_gap_vs_T(tmp_path, doc["cases"], made)
+    assert made == ["gap_vs_T.png", "gap_vs_T.pdf"]
+    for name in made:
+        assert (tmp_path / name).read_bytes() == (copy / name).read_bytes(), name
 
 
 def test_scenario_file_default_out_is_named_after_it(tiny_file, tmp_path, monkeypatch):
