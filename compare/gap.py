@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                    help="run the cases on this Dask cluster (needs: pip install .[dask])")
     p.add_argument("--geometries", type=nonneg_int, default=0, metavar="K",
-                   help="add a study of K random whole scenarios (Bob, Eve, q_start, q_end, T, L; jtpo)")
+                   help="add K random whole scenarios (geometry and radio parameters, compare/sampler.py; jtpo)")
     p.add_argument("--no-bound", action="store_true",
                    help="skip nlpsec.upper_bound per case (the global backend, when it runs, still certifies)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -269,12 +269,12 @@ def run_study(args, out: Path, study: Study, client=None) -> int:
 
 
 def _print_geometry_line(stats: dict) -> None:
-    line = f"\nrandom geometries ({stats['count']}, {stats['zero_optimum']} with optimum 0):"
+    print(f"\nrandom scenarios: {stats['count']}, {stats['zero_optimum']} with optimum 0 (apart); "
+          f"over the {stats['positive']} others, below the certified bound:")
     for backend in sorted(k[len("certified_gap_"):] for k in stats if k.startswith("certified_gap_")):
         cg = stats[f"certified_gap_{backend}"]
-        line += (f" {backend} certified gap median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %, "
-                 f"within 1 % on {100 * cg['within_1pct']:.0f} %;")
-    print(line)
+        print(f"  {backend}: median {cg['median_pct']:.3f} %, worst {cg['worst_pct']:.3f} %, "
+              f"within 0.1 % on {100 * cg['within_0.1pct']:.1f} %, within 1 % on {100 * cg['within_1pct']:.1f} %")
 
 
 def _entry() -> int:

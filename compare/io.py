@@ -157,9 +157,11 @@ def case_timings(case: dict) -> dict:
 def write_run(out: Path, prov: dict, study: dict, cases: list[dict], geo_cases: list[dict],
               wall_time: float, failed: list[dict] = ()) -> None:
     """Write ``run.json``: ``prov`` (:func:`provenance`), the study, the run's wall time
-    [s], the time statistics per backend and every case's timings, and the cases that
-    failed (worker faults: a key and a reason)."""
+    [s], the time statistics per backend (of the (T, L) cases, and of the random
+    scenarios apart), every case's timings, and the cases that failed (worker faults: a
+    key and a reason)."""
     everything = study_order(cases) + study_order(geo_cases)
-    doc = {**prov, "study": study, "wall_time_s": wall_time, "timings": timing_stats(everything),
+    doc = {**prov, "study": study, "wall_time_s": wall_time, "timings": timing_stats(cases),
+           "geometry_timings": timing_stats(geo_cases),
            "cases": [case_timings(c) for c in everything], "failed": list(failed)}
     atomic_write(out / RUN_FILE, json_text(doc))

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .sampler import GEOMETRY_BOX
+from .sampler import SAMPLER_RANGES
 
 #: A geometry whose certified bound is at most this [bits/channel use] has optimum 0
 #: (to the global backend's default atol): reported as such, never as a 100 % gap.
@@ -228,9 +228,17 @@ def add_gaps(case: dict) -> None:
         r["certified_gap"] = certified_gap(bound, r["aesr"])
 
 
+#: The certified gap [%] counted for a positive-optimum scenario on which a backend
+#: returned no feasible design: as far from the optimum as AESR 0.
+NO_DESIGN_GAP = 100.0
+
+
 def geometry_stats(geo_cases: list[dict]) -> dict | None:
-    """Statistics over the random geometries: the NLP-SCA gap and, per backend, the
-    certified gap (bound - AESR) / bound over the geometries whose optimum is positive."""
+    """Statistics over the random scenarios, the zero-optimum ones (certified bound <=
+    :data:`ZERO_OPTIMUM`) apart: over the others, the SCA's gap below the NLP and, per
+    backend, the certified gap (bound - AESR) / bound (a backend that returned no design
+    counts :data:`NO_DESIGN_GAP`): median, 95th percentile, worst and the shares within
+    0.1 % and 1 % of the certified optimum."""
     if not geo_cases:
         return None
     zero = [c for c in geo_cases if (case_bound(c) is not None and case_bound(c) <= ZERO_OPTIMUM)]
@@ -243,7 +251,7 @@ def geometry_stats(geo_cases: list[dict]) -> dict | None:
             if g is not None:
                 gaps.append(g)
     stats = {"count": len(geo_cases), "zero_optimum": len(zero), "positive": len(positive),
-             "no_bound": len(geo_cases) - len(zero) - len(positive), "box_m": list(GEOMETRY_BOX)}
+             "no_bound": len(geo_cases) - len(zero) - len(positive), "sampler": dict(SAMPLER_RANGES)}
     if gaps:
         a = np.asarray(gaps)
         stats.update({"mean_pct": float(a.mean()), "median_pct": float(np.median(a)),
@@ -251,8 +259,8 @@ def geometry_stats(geo_cases: list[dict]) -> dict | None:
                       "within_0.1pct": float(np.mean(a <= 0.1))})
     backends = sorted({r["backend"] for c in geo_cases for r in c["rows"]})
     for backend in backends:
-        cg = [certified_gap(case_bound(c), r["aesr"]) for c in positive for r in c["rows"] if r["backend"] == backend]
-        cg = np.asarray([g for g in cg if g is not None])
+        cg = np.asarray([NO_DESIGN_GAP if r["aesr"] is None else certified_gap(case_bound(c), r["aesr"])
+                         for c in positive for r in c["rows"] if r["backend"] == backend])
         if cg.size:
             stats[f"certified_gap_{backend}"] = {
                 "median_pct": float(np.median(cg)), "p95_pct": float(np.percentile(cg, 95)),

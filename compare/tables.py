@@ -9,9 +9,9 @@ numbers reproduces the file (timings go to the run file, see :mod:`compare.io`).
 
 from __future__ import annotations
 
-from .records import (BOUND_SOURCES, ZERO_OPTIMUM, answer_stats, bound_source, case_bound, certified_gap, fmt_L,
-                      gap_pct, geometry_stats, sorted_cases)
-from .sampler import GEOMETRY_BOX, GEOMETRY_EXTRA_T, GEOMETRY_MAX_N
+from .records import (BOUND_SOURCES, NO_DESIGN_GAP, ZERO_OPTIMUM, answer_stats, bound_source, case_bound,
+                      certified_gap, fmt_L, gap_pct, geometry_stats, sorted_cases)
+from .sampler import GEOMETRY_MAX_N, SAMPLER_RANGES
 
 BACKEND_NAME = {"nlp": "NLP", "sca": "SCA", "global": "global"}
 SCHEME_NAME = {"jtpo": "JTPO", "poft": "POFT", "ftp-inf": "FTP-Inf"}
@@ -217,25 +217,30 @@ def gap_markdown(study: dict, cases: list[dict], geo_cases: list[dict]) -> str:
 
 
 def geometry_markdown(stats: dict) -> list[str]:
-    """The random-geometry section of ``gap.md``."""
-    md = [f"## Random geometries ({stats['count']} scenarios: Bob, Eve, q_start, q_end uniform in "
-          f"x in [{GEOMETRY_BOX[0]:g}, {GEOMETRY_BOX[1]:g}] m, y in [{GEOMETRY_BOX[2]:g}, {GEOMETRY_BOX[3]:g}] m, "
-          f"T from the shortest flight to {GEOMETRY_EXTRA_T:g} s longer (N <= {GEOMETRY_MAX_N}), "
-          f"L in {{100, 400, 1000}}; jtpo)", "",
-          f"{stats['zero_optimum']} of {stats['count']} have optimum 0 (certified bound <= {ZERO_OPTIMUM:g}); "
-          f"the statistics below are over the {stats['positive']} others.", ""]
-    if "median_pct" in stats:
-        md += ["| SCA below NLP: mean [%] | median [%] | 95th pct [%] | worst [%] | SCA within 0.1 % of NLP |",
-               "|---|---|---|---|---|",
-               f"| {stats['mean_pct']:.3f} | {stats['median_pct']:.3f} | {stats['p95_pct']:.3f} | "
-               f"{stats['worst_pct']:.3f} | {100 * stats['within_0.1pct']:.0f} % |", ""]
+    """The random-scenario section of ``gap.md``: how they are drawn, the zero-optimum
+    ones apart, each backend's distance from the certified optimum over the others."""
+    md = [f"## Random scenarios ({stats['count']}, jtpo)", "",
+          "Each draws its geometry and radio parameters (`compare/sampler.py`; draws with more than "
+          f"{GEOMETRY_MAX_N} slots are redrawn, so the sample leans to short flights, fast UAVs and long slots):", "",
+          "| field | drawn from |", "|---|---|"]
+    md += [f"| {field} | {text} |" for field, text in (stats.get("sampler") or SAMPLER_RANGES).items()]
+    md += ["", f"{stats['zero_optimum']} of {stats['count']} have optimum 0 (certified bound <= {ZERO_OPTIMUM:g}): "
+           f"no design has a positive rate, and they are left out below; the statistics are over the "
+           f"{stats['positive']} others" + (f" ({stats['no_bound']} had no bound)" if stats.get("no_bound") else "")
+           + ".", ""]
     md += ["| backend | below bound: median [%] | 95th pct [%] | worst [%] | within 0.1 % | within 1 % |",
            "|---|---|---|---|---|---|"]
     for backend in sorted(k[len("certified_gap_"):] for k in stats if k.startswith("certified_gap_")):
         cg = stats[f"certified_gap_{backend}"]
-        md.append(f"| {backend} | {cg['median_pct']:.3f} | {cg['p95_pct']:.3f} | {cg['worst_pct']:.3f} | "
-                  f"{100 * cg['within_0.1pct']:.0f} % | {100 * cg['within_1pct']:.0f} % |")
+        md.append(f"| {_name(backend)} | {cg['median_pct']:.3f} | {cg['p95_pct']:.3f} | {cg['worst_pct']:.3f} | "
+                  f"{100 * cg['within_0.1pct']:.1f} % | {100 * cg['within_1pct']:.1f} % |")
+    md += ["", f"A backend that returned no design counts {NO_DESIGN_GAP:g} %."]
+    if "median_pct" in stats:
+        md += ["", "| SCA below NLP: mean [%] | median [%] | 95th pct [%] | worst [%] | SCA within 0.1 % of NLP |",
+               "|---|---|---|---|---|",
+               f"| {stats['mean_pct']:.3f} | {stats['median_pct']:.3f} | {stats['p95_pct']:.3f} | "
+               f"{stats['worst_pct']:.3f} | {100 * stats['within_0.1pct']:.1f} % |"]
     if stats.get("global_optimal") is not None:
-        md += ["", f"Global backend certified (status optimal, tol 1e-3 / atol 1e-5) on "
-               f"{100 * stats['global_optimal']:.0f} % of the geometries."]
+        md += ["", f"The global backend certified its design (status optimal) on "
+               f"{100 * stats['global_optimal']:.1f} % of the {stats['count']} scenarios."]
     return md + [""]

@@ -206,13 +206,73 @@ def test_the_gap_is_against_the_tightest_bound():
     assert answer["certified"]["nlp"]["count"] == 2 and answer["bound_from"] == {"global": 1, "upper_bound": 1}
 
 
-def test_random_geometries_are_deterministic_per_seed():
+def test_random_scenarios_draw_every_field_in_its_range():
+    import math
+
     from compare import sampler
 
-    geos = sampler.random_geometries(3, seed=1)
-    assert len(geos) == 3 and geos[0].bob != geos[1].bob
-    assert sampler.random_geometries(3, seed=1) == geos
-    assert sampler.random_geometries(3, seed=2) != geos
+    geos = sampler.random_geometries(300, seed=1)
+    assert sampler.random_geometries(300, seed=1) == geos   # deterministic per seed
+    assert sampler.random_geometries(3, seed=2) != geos[:3]
+    x0, x1, y0, y1 = sampler.GEOMETRY_BOX
+    for s in geos:
+        for p in (s.bob, s.eve, s.q_start, s.q_end):
+            assert x0 <= p[0] <= x1 and y0 <= p[1] <= y1
+        assert math.dist(s.bob, s.eve) >= 1.0 and s.N <= sampler.GEOMETRY_MAX_N
+        assert s.H in sampler.H_M and s.v_max in sampler.V_MAX_M_S and s.dt in sampler.DT_S
+        assert s.p_max_dbm in sampler.P_MAX_DBM and s.xi0_db in sampler.XI0_DB and s.L in sampler.BLOCKLENGTHS
+        assert s.p_max_dbm - 10.0 <= s.p_avg_dbm <= s.p_max_dbm
+        assert 1e-6 <= s.eps_bob <= 1e-3 and 1e-3 <= s.eps_eve <= 0.3
+        # from the shortest feasible flight to 60 s longer
+        assert (s.N - 1) * s.v_max * s.dt >= math.dist(s.q_start, s.q_end)
+        assert (s.N - 3) * s.v_max * s.dt < math.dist(s.q_start, s.q_end) + sampler.GEOMETRY_EXTRA_T * s.v_max
+    # every choice is drawn, infinite blocklength included, and both ends of each range are reached
+    for field, values in (("H", sampler.H_M), ("v_max", sampler.V_MAX_M_S), ("dt", sampler.DT_S),
+                          ("p_max_dbm", sampler.P_MAX_DBM), ("xi0_db", sampler.XI0_DB), ("L", sampler.BLOCKLENGTHS)):
+        assert {getattr(s, field) for s in geos} == set(values), field
+    assert min(s.eps_bob for s in geos) < 3e-6 and max(s.eps_bob for s in geos) > 3e-4
+    assert min(s.eps_eve for s in geos) < 3e-3 and max(s.eps_eve for s in geos) > 0.1
+    assert set(sampler.SAMPLER_RANGES) >= {"H", "v_max", "dt", "p_max_dbm", "p_avg_dbm", "xi0_db", "eps_bob",
+                                           "eps_eve", "L", "T"}
+
+
+def _geo(bound, **aesr):
+    rows = [{"scheme": "jtpo", "backend": b, "aesr": v, "status": "local_optimum"} for b, v in aesr.items()]
+    return {"key": ["geometry", 0], "scenario": {"T": 60.0, "L": 400.0}, "rows": rows,
+            "bound": {"value": bound, "status": "optimal"}}
+
+
+def test_geometry_stats_keep_the_zero_optimum_apart():
+    cases = [_geo(0.0, nlp=0.0, sca=0.0), _geo(1e-6, nlp=0.0, sca=0.0),   # optimum 0
+             _geo(1.0, nlp=0.9995, sca=0.98), _geo(1.0, nlp=0.995, sca=None), _geo(2.0, nlp=2.0, sca=1.5)]
+    st = records.geometry_stats(cases)
+    assert (st["count"], st["zero_optimum"], st["positive"]) == (5, 2, 3)
+    nlp, sca = st["certified_gap_nlp"], st["certified_gap_sca"]
+    assert nlp["values_pct"] == pytest.approx([0.05, 0.5, 0.0])
+    assert nlp["within_0.1pct"] == pytest.approx(2 / 3) and nlp["within_1pct"] == 1.0
+    assert sca["values_pct"] == pytest.approx([2.0, records.NO_DESIGN_GAP, 25.0])   # no design: 100 %
+    assert sca["within_1pct"] == 0.0 and sca["worst_pct"] == records.NO_DESIGN_GAP
+
+
+def test_geometry_study(tmp_path, tiny_file):
+    # seed 5: one scenario with optimum 0 and one with a positive optimum, both cheap
+    rc = gap.main(["--scenario", str(tiny_file), "--schemes", "jtpo", "--backends", "nlp", "--starts", "1",
+                   "--geometries", "2", "--seed", "5", "--workers", "1", "--no-figures", "--out", str(tmp_path)])
+    assert rc == 0
+    doc = json.loads((tmp_path / "gap.json").read_text())
+    assert [c["key"] for c in doc["geometries"]] == [["geometry", 0], ["geometry", 1]]
+    st = doc["geometry_stats"]
+    assert (st["count"], st["zero_optimum"], st["positive"]) == (2, 1, 1)
+    assert st["sampler"] == __import__("compare.sampler", fromlist=["x"]).SAMPLER_RANGES
+    for c in doc["geometries"]:   # random radio parameters: the bound still covers every design
+        assert all(r["aesr"] <= c["bound"]["value"] for r in c["rows"] if r["aesr"] is not None)
+    md = (tmp_path / "gap.md").read_text()
+    assert "## Random scenarios (2, jtpo)" in md and "| eps_bob | log-uniform in [1e-6, 0.001] |" in md
+    assert "1 of 2 have optimum 0" in md and "| NLP |" in md
+    from compare.figures_geometry import fig_geometries_cdf
+
+    assert fig_geometries_cdf(tmp_path, st) == ["geometries_cdf.png", "geometries_cdf.pdf"]
+    assert json.loads((tmp_path / io.RUN_FILE).read_text())["geometry_timings"]["nlp"]["count"] == 2
 
 
 def test_study_order_whatever_the_finishing_order():
