@@ -15,20 +15,27 @@ The study runs on the paper's scenario (Section IV), or on ``--scenario FILE.jso
 periods ``--T`` and blocklengths ``--L`` (default: the paper's sweep, or the file's T and
 L). ``--geometries K`` adds K random whole scenarios (:mod:`compare.sampler`).
 
-Writes ``gap.csv``, ``gap.json`` and ``gap.md`` as each case finishes, the figures and
-``against_paper.md`` at the end, and the run file ``run.json`` (provenance and timings),
-into ``--out``: by default ``results/`` for the default study, ``results/<file stem>/``
-for ``--scenario``, ``results/quick/`` for any other selection, so the committed default
+Each finished case is appended at once to ``journal.jsonl`` in ``--out``; ``gap.csv``,
+``gap.json``, ``gap.md`` and the run file ``run.json`` (provenance and timings) are
+rewritten from it as the run goes, the figures and ``against_paper.md`` at the end. By
+default ``--out`` is ``results/`` for the default study, ``results/<file stem>/`` for
+``--scenario``, ``results/quick/`` for any other selection, so the committed default
 study is never overwritten by a smaller one. The tables hold no timing, date or commit,
 so a rerun that reproduces the numbers leaves them unchanged (``compare/README.md``).
 
+A run that stops keeps what it finished: ``--resume`` runs only the cases its journal
+lacks (a journal of another study is refused), ``--fresh`` starts over. Under Dask, a
+case whose worker dies runs again on another worker, or is recorded as failed with the
+reason, never as a solver status (:func:`compare.study.dask_cases`).
+
 Progress: a bar on stderr when stderr is a terminal, else one log line per finished case
 on stderr; ``-v`` adds the package's DEBUG log. SIGINT (Ctrl-C) and SIGTERM stop the
-workers, keep the cases already written, and exit 130 and 143.
+workers, keep the cases already journalled and written, and exit 130 and 143.
 
 The pieces: :mod:`compare.records` (rows, cases, the gap arithmetic), :mod:`compare.tables`
 and :mod:`compare.io` (the files), :mod:`compare.sampler` (random scenarios),
-:mod:`compare.study` (the study and its cases), :mod:`compare.figures` and
+:mod:`compare.study` (the study and its cases), :mod:`compare.journal` and
+:mod:`compare.runner` (the run and its record), :mod:`compare.figures` and
 :mod:`compare.report` (drawn from the records).
 """
 
@@ -41,7 +48,6 @@ import os
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from nlpsec import SCHEMES, Scenario
@@ -51,10 +57,12 @@ from nlpsec.cli import (HelpFormatter, OneLineParser, configure_logging, nonneg_
 
 from . import figures, report
 from .figures_geometry import fig_geometries_cdf
-from .io import RUN_FILE, provenance, write_results, write_run
+from .io import provenance
+from .journal import JOURNAL, JournalError, read_journal
 from .records import geometry_stats
-from .study import (DEFAULT_BACKENDS, DEFAULT_L, DEFAULT_STARTS, DEFAULT_T, DEFAULT_TIME_LIMIT, CaseFailure,
-                    Study, Terminated, case_line, connect, dask_cases, local_cases, progress, raise_terminated)
+from .runner import rebuild, run_study
+from .study import (DEFAULT_BACKENDS, DEFAULT_L, DEFAULT_STARTS, DEFAULT_T, DEFAULT_TIME_LIMIT, Study, Terminated,
+                    connect, raise_terminated)
 from .tables import aligned_table, answer_rows
 
 log = logging.getLogger("compare.gap")
@@ -91,6 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
                         f"stem>/ for --scenario, {QUICK_OUT}/ for --quick or any other selection)")
     p.add_argument("--quick", action="store_true",
                    help=f"small study: T 42 60, L 400 (with --scenario: the file's), {QUICK_STARTS} starts")
+    p.add_argument("--resume", action="store_true",
+                   help=f"go on with the study in --out: skip the cases its {JOURNAL} holds (a journal of "
+                        "another study is refused)")
+    p.add_argument("--fresh", action="store_true",
+                   help=f"start over in --out even if its {JOURNAL} holds an unfinished run")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                    help="run the cases on this Dask cluster (needs: pip install .[dask])")
     p.add_argument("--geometries", type=nonneg_int, default=0, metavar="K",
@@ -101,7 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true",
                    help="log progress on stderr (DEBUG for the nlpsec and compare loggers)")
     p.add_argument("--replot", metavar="DIR", default=None,
-                   help="solve nothing: redraw every figure and against_paper.md from DIR/gap.json, into DIR")
+                   help=f"solve nothing: redraw every figure and against_paper.md into DIR, from DIR/{JOURNAL} "
+                        "(rebuilding the tables) or else DIR/gap.json")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
 
@@ -170,13 +184,67 @@ def render(out: Path, doc: dict, figures_too: bool = True) -> None:
 
 
 def replot(parser, directory: str) -> int:
-    src = Path(directory) / "gap.json"
+    """Redraw a study's figures and report; when the folder holds a journal, first rebuild
+    the tables from it (a run killed outright leaves them behind the journal)."""
+    d = Path(directory)
     try:
-        doc = json.loads(src.read_text())
-    except (OSError, ValueError) as exc:
-        parser.error(f"--replot {directory}: cannot read {src} ({exc})")
-    render(Path(directory), doc)
+        state = read_journal(d / JOURNAL)
+    except JournalError as exc:
+        parser.error(f"argument --replot: {exc}")
+    if state is not None:
+        doc = rebuild(d, state)
+    else:
+        src = d / "gap.json"
+        try:
+            doc = json.loads(src.read_text())
+        except (OSError, ValueError) as exc:
+            parser.error(f"argument --replot: cannot read {src} ({exc}) and {d} holds no {JOURNAL}")
+    render(d, doc)
     return 0
+
+
+def journal_state(parser, args, out: Path, study: Study):
+    """The journal to go on from in ``out`` (None: start a new one), as ``--resume`` and
+    ``--fresh`` say; ``parser.error`` when it would mix two studies or drop an unfinished
+    run without being told to."""
+    path = out / JOURNAL
+    try:
+        state = read_journal(path)
+    except JournalError as exc:
+        if args.fresh:
+            return None
+        parser.error(f"argument --out: {exc}; give another --out, or --fresh to replace it")
+    if state is None or args.fresh:
+        if state is None and args.resume:
+            log.info("no journal in %s: the study starts from its first case", out)
+        return None
+    differs = state.differences(study.to_dict())
+    if args.resume:
+        if differs:
+            parser.error(f"argument --resume: {path} is the journal of another study (it differs in "
+                         f"{', '.join(differs)}); give another --out, or --fresh to start this study there")
+        return state
+    total = state.header.get("cases", 0)
+    if len(state.cases) < total:
+        what = "this study" if not differs else "another study"
+        parser.error(f"argument --out: {out} holds an unfinished run of {what} ({len(state.cases)} of {total} cases "
+                     f"in {JOURNAL}); --resume to finish it, or --fresh to start over")
+    return None   # a finished run: this one replaces it
+
+
+def connect_or_exit(parser, address: str):
+    """The Dask client of the scheduler at ``address``; ``parser.error`` saying what to
+    check when it cannot be reached."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        parser.error("argument --scheduler: needs dask.distributed: pip install '.[dask]'")
+    try:
+        return connect(address)
+    except Exception as exc:  # distributed raises OSError or TimeoutError, with its own words
+        parser.error(f"argument --scheduler: cannot reach a Dask scheduler at {address} "
+                     f"({type(exc).__name__}: {exc}); check the address and port, that `dask scheduler` "
+                     "runs there, and that this machine can reach it")
 
 
 def main(argv=None) -> int:
@@ -185,87 +253,35 @@ def main(argv=None) -> int:
     configure_logging(args.verbose, app="compare")
     if args.replot:
         return replot(parser, args.replot)
+    if args.resume and args.fresh:
+        parser.error("argument --fresh: not allowed with --resume")
     study = study_from_args(parser, args, argv)
     out = output_dir(args, study)
     check_writable(parser, out)
-    client = None
-    if args.scheduler:
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            parser.error("argument --scheduler: needs dask.distributed: pip install '.[dask]'")
-        try:
-            client = connect(args.scheduler)
-        except Exception as exc:  # distributed raises OSError or TimeoutError, with its own words
-            parser.error(f"argument --scheduler: cannot reach a Dask scheduler at {args.scheduler} "
-                         f"({type(exc).__name__}: {exc}); check the address and port, that `dask scheduler` "
-                         "runs there, and that this machine can reach it")
+    state = journal_state(parser, args, out, study)
+    client = connect_or_exit(parser, args.scheduler) if args.scheduler else None
     in_main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, raise_terminated) if in_main else None
     try:
         out.mkdir(parents=True, exist_ok=True)
-        return run_study(args, out, study, client)
+        executor = f"dask {args.scheduler}" if client is not None else f"local, {args.workers or 'default'} workers"
+        res = run_study(out, study, provenance(executor), state, client=client, workers=args.workers)
     finally:
         if in_main:
             signal.signal(signal.SIGTERM, old_term)
         if client is not None:
             client.close()
-
-
-def progress_words(cases: list, geo_cases: list, n_cases: int, n_geo: int, failed: list) -> str:
-    """'3 of 5 cases' or, with random scenarios, '3 of 5 cases (2 of 3 (T, L), 1 of 2
-    random scenarios)', and the failed cases if any."""
-    text = f"{len(cases) + len(geo_cases)} of {n_cases + n_geo} cases"
-    if n_geo:
-        text += f" ({len(cases)} of {n_cases} (T, L), {len(geo_cases)} of {n_geo} random scenarios)"
-    if failed:
-        text += f"; {len(failed)} failed (see {RUN_FILE})"
-    return text
-
-
-def run_study(args, out: Path, study: Study, client=None) -> int:
-    """Run the cases, writing the results as each finishes; the exit status (1 when a
-    case failed: a worker fault, never a solver status)."""
-    tasks = study.tasks()
-    n_geo = sum(t.key[0] == "geometry" for t in tasks)
-    n_cases = len(tasks) - n_geo
-    executor = f"dask {args.scheduler}" if client is not None else f"local, {args.workers or 'default'} workers"
-    prov = provenance(executor)
-    sdict = study.to_dict()
-    cases: list[dict] = []
-    geo_cases: list[dict] = []
-    failed: list[dict] = []
-    t0 = time.perf_counter()
-    results = dask_cases(client, tasks) if client is not None else local_cases(tasks, args.workers)
-    try:
-        with progress(len(tasks)) as bar:
-            for case in results:
-                if isinstance(case, CaseFailure):
-                    failed.append(case.to_dict())
-                else:
-                    (geo_cases if case["key"][0] == "geometry" else cases).append(case)
-                    doc = write_results(out, sdict, cases, geo_cases)
-                write_run(out, prov, sdict, cases, geo_cases, time.perf_counter() - t0, failed)
-                bar.update(1)
-                if not bar.shown and not isinstance(case, CaseFailure):
-                    log.info("%s (%d/%d)", case_line(case), len(cases) + len(geo_cases) + len(failed), len(tasks))
-    except (KeyboardInterrupt, Terminated) as exc:
-        what, code = ("terminated", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
-        words = progress_words(cases, geo_cases, n_cases, n_geo, failed)
-        print(f"{what}: {words} finished and written to {out}/", file=sys.stderr)
-        return code
-    doc = write_results(out, sdict, cases, geo_cases)
-    write_run(out, prov, sdict, cases, geo_cases, time.perf_counter() - t0, failed)
-    head, rows = answer_rows(doc["cases"], study.backends)
+    if res.doc is None:   # interrupted, or the scheduler lost
+        print(res.summary, file=sys.stderr)
+        return res.code
+    head, rows = answer_rows(res.doc["cases"], study.backends)
     if len(head) > 2:
         print(aligned_table(head, rows))
-    stats = doc["geometry_stats"]
-    if stats:
-        _print_geometry_line(stats)
-    render(out, doc, figures_too=not args.no_figures)
-    words = progress_words(cases, geo_cases, n_cases, n_geo, failed)
-    print(f"{words} in {time.perf_counter() - t0:.1f} s; results in {out}/ (timings in {out / RUN_FILE})")
-    return 1 if failed else 0
+    if res.doc["geometry_stats"]:
+        _print_geometry_line(res.doc["geometry_stats"])
+    render(out, res.doc, figures_too=not args.no_figures)
+    print(res.summary)
+    return res.code
 
 
 def _print_geometry_line(stats: dict) -> None:

@@ -208,23 +208,75 @@ def local_cases(tasks: list[Task], workers: int | None = None):
             yield res
 
 
-def dask_cases(client, tasks: list[Task]):
+#: [s] how long a study waits with no Dask worker connected before it records the cases
+#: left as failed: a cluster that lost every worker would otherwise wait forever.
+NO_WORKER_GRACE_S = 120.0
+#: [s] how often the Dask loop looks for finished cases and connected workers
+POLL_S = 0.2
+
+
+class SchedulerLost(RuntimeError):
+    """The Dask scheduler stopped answering: a failure of the machinery, not of a case."""
+
+
+def _workers(client) -> int:
+    try:
+        return len(client.nthreads())
+    except Exception as exc:   # distributed raises OSError, CommClosedError, TimeoutError
+        raise SchedulerLost(f"lost the Dask scheduler at {client.scheduler.address} "
+                            f"({type(exc).__name__}: {exc})") from exc
+
+
+def _dask_result(fut, task: Task):
+    """The case record of a finished future, or a :class:`CaseFailure` with the reason:
+    ``KilledWorker`` when the workers running it died more often than the scheduler's
+    ``distributed.scheduler.allowed-failures`` (3 by default: a task whose worker dies is
+    rescheduled on another worker until then), or the exception a worker raised."""
+    try:
+        return fut.result()
+    except Exception as exc:
+        log.warning("case %s failed: %s: %s", task.key, type(exc).__name__, exc)
+        return CaseFailure(task.key, f"{type(exc).__name__}: {exc}")
+
+
+def dask_cases(client, tasks: list[Task], no_worker_grace: float | None = None):
     """Each case's record (or :class:`CaseFailure`) as it finishes, on the Dask cluster
-    of ``client``; the futures left are cancelled when the iteration stops."""
+    of ``client``. A case whose worker dies is run again on another worker by the
+    scheduler (up to its ``allowed-failures``), else it is a failure with the reason; when
+    no worker is connected for ``no_worker_grace`` [s] (default
+    :data:`NO_WORKER_GRACE_S`), every case left is a failure, so the study never hangs.
+    A scheduler that stops answering raises :class:`SchedulerLost`. The futures left are
+    cancelled when the iteration stops."""
     from distributed import as_completed
 
-    futures = {}
+    grace = NO_WORKER_GRACE_S if no_worker_grace is None else no_worker_grace
+    futures = {client.submit(run_case, t, pure=False): t for t in tasks}
+    pending = dict(futures)
     try:
-        for t in tasks:
-            futures[client.submit(run_case, t, pure=False)] = t
-        for fut in as_completed(list(futures), loop=client.loop):
-            try:
-                yield fut.result()
-            except Exception as exc:  # a worker died: its case is lost, the rest go on
-                log.warning("case %s failed: %s", futures[fut].key, exc)
-                yield CaseFailure(futures[fut].key, f"{type(exc).__name__}: {exc}")
+        done = as_completed(list(futures), loop=client.loop)
+        alone_since = None
+        while pending:
+            batch = done.next_batch(block=False)
+            for fut in batch:
+                yield _dask_result(fut, pending.pop(fut))
+            if batch:
+                continue
+            if _workers(client):
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > grace:
+                for fut, task in list(pending.items()):
+                    yield CaseFailure(task.key, f"no Dask worker connected to the scheduler for {grace:g} s")
+                    del pending[fut]
+                return
+            time.sleep(POLL_S)
     finally:
-        client.cancel(list(futures))
+        if pending:
+            try:
+                client.cancel(list(pending))
+            except Exception:   # the scheduler is gone: nothing left to cancel
+                pass
 
 
 def case_line(case: dict) -> str:
