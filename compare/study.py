@@ -250,16 +250,18 @@ def dask_cases(client, tasks: list[Task], no_worker_grace: float | None = None):
     from distributed import as_completed
 
     grace = NO_WORKER_GRACE_S if no_worker_grace is None else no_worker_grace
-    futures = {client.submit(run_case, t, pure=False): t for t in tasks}
-    pending = dict(futures)
+    # only the futures not yet collected are referenced: a collected result is released on
+    # the cluster, so a worker that dies later holds nothing the scheduler must recompute
+    pending = {client.submit(run_case, t, pure=False): t for t in tasks}
     try:
-        done = as_completed(list(futures), loop=client.loop)
+        done = as_completed(list(pending), loop=client.loop)
         alone_since = None
         while pending:
             batch = done.next_batch(block=False)
             for fut in batch:
                 yield _dask_result(fut, pending.pop(fut))
             if batch:
+                del batch, fut   # no reference left to a collected future
                 continue
             if _workers(client):
                 alone_since = None

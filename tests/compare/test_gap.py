@@ -109,11 +109,14 @@ def drawn(tiny_run, tmp_path_factory):
     import io as stdio
     import shutil
 
+    from compare import style
+
     out, _ = tiny_run
     copy = tmp_path_factory.mktemp("replot")
     shutil.copy(out / "gap.json", copy / "gap.json")
     buf = stdio.StringIO()
-    with contextlib.redirect_stdout(buf):
+    with contextlib.redirect_stdout(buf), pytest.MonkeyPatch.context() as mp:
+        mp.setattr(style, "DPI", 50)   # the same figures, cheaper pixels: the sizes in inches are checked
         assert gap.main(["--replot", str(copy)]) == 0   # solves nothing
     return copy, buf.getvalue()
 
@@ -128,7 +131,7 @@ def test_every_figure_from_gap_json(drawn):
     assert ALL_FIGURES | {"against_paper.md"} <= {p.name for p in copy.iterdir()}
     for stem in FIGURE_STEMS:
         w, h = Image.open(copy / f"{stem}.png").size
-        width_in = w / style.DPI
+        width_in = w / 50   # the fixture's DPI
         assert min(abs(width_in - style.ONE_COLUMN), abs(width_in - style.TWO_COLUMN)) < 0.02, (stem, width_in)
     assert (copy / "fig2_trajectories.pdf").read_bytes().startswith(b"%PDF")
     assert style.RC["font.size"] >= 8 and all(v >= 8 for k, v in style.RC.items() if k.endswith("size")
@@ -139,10 +142,14 @@ def test_a_figure_of_the_same_data_is_the_same_file(drawn, tmp_path):
     # what keeps a rerun's figures byte for byte (no date in the PDF, nothing random)
     from compare import figures
 
+    from compare import style
+
     copy, _ = drawn
     doc = json.loads((copy / "gap.json").read_text())
     made = []
-    figures.fig_gap_vs_T(tmp_path, doc["cases"], made)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(style, "DPI", 50)
+        figures.fig_gap_vs_T(tmp_path, doc["cases"], made)
     assert made == ["gap_vs_T.png", "gap_vs_T.pdf"]
     for name in made:
         assert (tmp_path / name).read_bytes() == (copy / name).read_bytes(), name
@@ -353,16 +360,17 @@ def test_an_unreachable_scheduler_leaves_nothing_behind(tmp_path, capsys, monkey
 def test_dask_cluster_gives_the_same_tables(tmp_path, tiny_file):
     distributed = pytest.importorskip("distributed")
     local, remote = tmp_path / "local", tmp_path / "dask"
-    # several cases on two workers: they finish in any order, the tables are in study order
     base = ["--scenario", str(tiny_file), "--T", "12", "16", "20", "--L", "400", "--schemes", "jtpo",
             "--backends", "nlp", "sca", "--starts", "2", "--no-figures"]
     assert gap.main(base + ["--workers", "1", "--out", str(local)]) == 0
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    # one worker thread in this process (Ipopt is not thread-safe: never two at once), so the
+    # cluster costs no start-up; test_journal.py runs two worker processes, killing one
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
         assert gap.main(base + ["--scheduler", cluster.scheduler_address, "--out", str(remote)]) == 0
     for name in ("gap.csv", "gap.json", "gap.md"):
         assert (local / name).read_bytes() == (remote / name).read_bytes(), name
-    assert json.loads((remote / io.RUN_FILE).read_text())["executor"].startswith("dask tcp://")
+    assert json.loads((remote / io.RUN_FILE).read_text())["executor"] == f"dask {cluster.scheduler_address}"
 
 
 def test_replot_without_a_study(tmp_path):
