@@ -19,7 +19,8 @@ as a user runs it: a fresh process, imports and worker start-up included.
   records whether gap.json is the uninterrupted local run's.
 
 Scenarios per minute = cases / wall time x 60, wall time from the process start to its
-exit (median over ``--repeat``). Writes ``--out`` as JSON: ``machine``, ``date``,
+exit (median over ``--repeat``). Writes ``--out`` (default
+``benchmarks/results/study.json``, :func:`record.write`): ``machine``, ``date``,
 ``commit``, ``command``, then the study and the runs, with the machine's load average
 before and after (the machines are shared: read the numbers with it).
 """
@@ -27,10 +28,8 @@ before and after (the machines are shared: read the numbers with it).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import shutil
 import signal
 import statistics
@@ -40,25 +39,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from record import RESULTS, write   # a sibling module: run this file as a script
+
 ROOT = Path(__file__).resolve().parent.parent
 #: The benchmark's study: 40 cases of about a second each
 STUDY = ["--T", "40", "45", "50", "55", "60", "65", "70", "75", "80", "85", "--L", "100", "400", "1000", "inf",
          "--schemes", "jtpo", "--backends", "nlp", "sca", "--starts", "2", "--no-bound", "--no-figures"]
 N_CASES = 40
 JOURNAL = "journal.jsonl"
-
-
-def _git(*args: str) -> str | None:
-    try:
-        res = subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return res.stdout.strip() if res.returncode == 0 else None
-
-
-def machine() -> dict:
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpus": os.cpu_count(), "python": platform.python_version()}
 
 
 def _cases_done(out: Path) -> int:
@@ -168,12 +156,9 @@ def main(argv=None) -> None:
     p.add_argument("--repeat", type=int, default=1, help="runs per executor (the median is reported)")
     p.add_argument("--workers", type=int, default=2, help="local worker processes, and Dask workers")
     p.add_argument("--skip-faults", action="store_true", help="only the two timings, no kill experiments")
-    p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "study.json"))
+    p.add_argument("--out", default=str(RESULTS / "study.json"))
     args = p.parse_args(argv)
-    doc = {"machine": machine(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-           "commit": _git("rev-parse", "HEAD"), "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
-           "command": "python benchmarks/bench_study.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           "study": {"command": " ".join(["python -m compare.gap", *STUDY]), "cases": N_CASES},
+    doc = {"study": {"command": " ".join(["python -m compare.gap", *STUDY]), "cases": N_CASES},
            "load_before": list(os.getloadavg())}
     tmp = Path(tempfile.mkdtemp(prefix="bench_study."))
     try:
@@ -191,10 +176,7 @@ def main(argv=None) -> None:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     doc["load_after"] = list(os.getloadavg())
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"written to {out}")
+    print(f"written to {write('study', doc, argv, out=Path(args.out))}")
 
 
 if __name__ == "__main__":
