@@ -61,7 +61,8 @@ from .io import provenance
 from .journal import JOURNAL, JournalError, read_journal
 from .records import geometry_stats
 from .runner import rebuild, run_study
-from .study import (DEFAULT_BACKENDS, DEFAULT_L, DEFAULT_STARTS, DEFAULT_T, DEFAULT_TIME_LIMIT, Study, Terminated,
+from .study import (DEFAULT_BACKENDS, DEFAULT_L, DEFAULT_STARTS, DEFAULT_T, DEFAULT_TIME_LIMIT, DEFAULT_WORK_LIMIT,
+                    Study, Terminated,
                     connect, raise_terminated)
 from .tables import aligned_table, answer_rows
 
@@ -90,8 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backends", nargs="+", choices=sorted(BACKENDS), default=list(DEFAULT_BACKENDS),
                    help=f"backends (default: {' '.join(DEFAULT_BACKENDS)}; global solves jtpo only)")
     p.add_argument("--starts", type=positive_int, default=DEFAULT_STARTS, help="NLP multi-start count per solve")
+    p.add_argument("--work-limit", type=positive_int, default=DEFAULT_WORK_LIMIT, metavar="W",
+                   help="work units per case of the global backend (boxes bounded and chain cells; the first "
+                        "bound gets half): the same numbers on every machine")
     p.add_argument("--time-limit", type=positive_float, default=DEFAULT_TIME_LIMIT, metavar="S",
-                   help="time limit [s] per case of the certified bound and of the global backend's whole run")
+                   help="a time cap [s] per case of the certified bound and of the global backend (default: none); "
+                        "where it binds, the results depend on the machine's speed")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts and geometries")
     p.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: CPUs)")
     p.add_argument("--out", default=None,
@@ -136,7 +141,8 @@ def study_from_args(parser, args, argv) -> Study:
         args.starts = QUICK_STARTS
     study = Study(base=base.to_dict(), T=tuple(Ts), L=tuple(Ls), schemes=tuple(args.schemes),
                   backends=tuple(args.backends), starts=args.starts, seed=args.seed, bound=not args.no_bound,
-                  time_limit=args.time_limit, geometries=args.geometries, scenario_file=args.scenario)
+                  time_limit=args.time_limit, work_limit=args.work_limit, geometries=args.geometries,
+                  scenario_file=args.scenario)
     try:
         study.scenarios()
     except ValueError as exc:

@@ -16,6 +16,7 @@ import time
 
 import nlpsec
 from nlpsec import SCHEMES, Scenario, solve
+from nlpsec.backends.globalopt import BOUND_SHARE, WORK_LIMIT
 from nlpsec.parallel import TaskError, iter_tasks
 
 from .records import BoundRecord, Row, case_record, fmt_L
@@ -23,8 +24,12 @@ from .sampler import random_geometries
 
 log = logging.getLogger("compare.gap")
 
-#: [s] the global backend's time limit per case (its default)
-DEFAULT_TIME_LIMIT = 60.0
+#: [s] the time cap per case of the certified bound and of the global backend: none by
+#: default, so that two runs of a study give the same numbers (a cap is for the user who
+#: must bound the wall time, and makes the results depend on the machine where it binds)
+DEFAULT_TIME_LIMIT = None
+#: Work units per case of the global backend (its default; the first bound gets half)
+DEFAULT_WORK_LIMIT = WORK_LIMIT
 DEFAULT_T = (40.0, 42.0, 45.0, 50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0)
 DEFAULT_L = (100.0, 400.0, 1000.0)
 DEFAULT_STARTS = 32
@@ -37,8 +42,8 @@ class Task:
 
     ``key`` is ``("case", i)`` (the i-th (T, L) of the study) or ``("geometry", j)`` (the
     j-th random scenario); ``scenario`` is ``Scenario.to_dict``; ``bound``: compute
-    :func:`nlpsec.upper_bound` first; ``time_limit`` [s] of the bound and of the global
-    backend's run.
+    :func:`nlpsec.upper_bound` first; ``work_limit`` (work units) and ``time_limit`` [s]
+    (a cap, or None) of the bound and of the global backend's run.
     """
 
     key: tuple
@@ -48,7 +53,8 @@ class Task:
     starts: int
     seed: int
     bound: bool = True
-    time_limit: float = DEFAULT_TIME_LIMIT
+    time_limit: float | None = DEFAULT_TIME_LIMIT
+    work_limit: int = DEFAULT_WORK_LIMIT
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +76,8 @@ class Study:
     starts: int = DEFAULT_STARTS
     seed: int = 0
     bound: bool = True
-    time_limit: float = DEFAULT_TIME_LIMIT
+    time_limit: float | None = DEFAULT_TIME_LIMIT
+    work_limit: int = DEFAULT_WORK_LIMIT
     geometries: int = 0
     scenario_file: str | None = dataclasses.field(default=None, compare=False)
 
@@ -89,7 +96,8 @@ class Study:
 
     def tasks(self) -> list[Task]:
         """Every case of the study, in study order: the (T, L) cases, then the geometries."""
-        common = dict(starts=self.starts, seed=self.seed, bound=self.bound, time_limit=self.time_limit)
+        common = dict(starts=self.starts, seed=self.seed, bound=self.bound, time_limit=self.time_limit,
+                      work_limit=self.work_limit)
         tasks = [Task(("case", i), s.to_dict(), self.schemes, self.backends, **common)
                  for i, s in enumerate(self.scenarios())]
         tasks += [Task(("geometry", j), g.to_dict(), ("jtpo",), self.backends, **common)
@@ -122,20 +130,22 @@ class Study:
                 words.append(f"{flag} {' '.join(value)}")
         for flag, value, default in (("--starts", self.starts, DEFAULT_STARTS), ("--seed", self.seed, 0),
                                      ("--time-limit", self.time_limit, DEFAULT_TIME_LIMIT),
+                                     ("--work-limit", self.work_limit, DEFAULT_WORK_LIMIT),
                                      ("--geometries", self.geometries, 0)):
             if value != default:
-                words.append(f"{flag} {value:g}")
+                words.append(f"{flag} {value}" if isinstance(value, int) else f"{flag} {value:g}")
         if not self.bound:
             words.append("--no-bound")
         return " ".join(words)
 
 
-def compute_bound(scenario: Scenario, time_limit: float | None = None):
-    """nlpsec.upper_bound(scenario) within ``time_limit`` [s] (a cut bound is valid and
-    looser, status max_iter), or the :class:`BoundRecord` of its crash; never raises."""
+def compute_bound(scenario: Scenario, time_limit: float | None = None, work_limit: int | None = None):
+    """nlpsec.upper_bound(scenario) within ``work_limit`` boxes and the cap ``time_limit``
+    [s] (a cut bound is valid and looser, status max_iter or time_limit), or the
+    :class:`BoundRecord` of its crash; never raises."""
     t0 = time.perf_counter()
     try:
-        return nlpsec.upper_bound(scenario, time_limit=time_limit)
+        return nlpsec.upper_bound(scenario, time_limit=time_limit, work_limit=work_limit)
     except Exception as exc:  # a crash is that case's bound status, the solves stand
         return BoundRecord.crashed(exc, time.perf_counter() - t0)
 
@@ -149,9 +159,11 @@ def run_case(task: Task) -> dict:
     """Solve every (scheme, backend) of one scenario; never raises for a solver failure."""
     scenario = Scenario.from_dict(task.scenario)
     rows = []
-    # the bound first: the global backend starts from it instead of computing it again
+    # the bound first: the global backend starts from it instead of computing it again,
+    # and from the NLP's multi-start of the same starts and seed
     limit = task.time_limit
-    bound = compute_bound(scenario, limit) if task.bound else None
+    bound = compute_bound(scenario, limit, int(BOUND_SHARE * task.work_limit)) if task.bound else None
+    nlp_solution = None
     for scheme in task.schemes:
         for backend in task.backends:
             if backend == "global" and scheme != "jtpo":
@@ -160,10 +172,14 @@ def run_case(task: Task) -> dict:
             try:
                 kw = {"starts": task.starts, "workers": 1} if backend in ("nlp", "global") else {}
                 if backend == "global":
-                    kw["time_limit"] = limit
+                    kw.update(time_limit=limit, work_limit=task.work_limit)
                     if isinstance(bound, nlpsec.Bound) and math.isfinite(bound.value):
                         kw["bound"] = bound
+                    if nlp_solution is not None:
+                        kw["nlp"] = nlp_solution
                 sol = solve(scenario, backend=backend, scheme=scheme, seed=task.seed, **kw)
+                if backend == "nlp" and scheme == "jtpo":
+                    nlp_solution = sol
                 row = Row.from_solution(sol)
             except Exception as exc:  # a crash in one solve is that row's status
                 row = Row.crashed(scheme, backend, exc, time.perf_counter() - t0)

@@ -203,7 +203,10 @@ class FeasibilityReport:
 
     def __str__(self) -> str:
         name, value = self.worst
-        return f"{'feasible' if self.ok else 'INFEASIBLE'} (worst: {name} {value:.3g}, tol {self.tol:g})"
+        verdict = "feasible" if self.ok else "INFEASIBLE"
+        if value == 0.0:
+            return f"{verdict}: every constraint holds exactly (tol {self.tol:g})"
+        return f"{verdict} (largest violation: {name} {value:.3g} of its scale, tol {self.tol:g})"
 
 
 def check_feasible(scenario: Scenario, trajectory, power, tol: float = FEAS_TOL) -> FeasibilityReport:

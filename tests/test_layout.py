@@ -10,7 +10,7 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PACKAGES = ("nlpsec",)
+PACKAGES = ("nlpsec", "compare")
 MAX_LINES = 120
 
 

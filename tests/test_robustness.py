@@ -161,7 +161,7 @@ def test_harness_outputs_are_reproducible(tmp_path):
     from compare import gap
 
     # the bound is plain numpy in this process; what can differ with workers is the solves
-    argv = ["--T", "42", "--L", "400", "--starts", "3", "--no-figures", "--no-bound"]
+    argv = ["--T", "42", "--L", "400", "--starts", "3", "--no-figures", "--no-bound", "--backends", "nlp", "sca"]
     assert gap.main(argv + ["--workers", "1", "--out", str(tmp_path / "a")]) == 0
     assert gap.main(argv + ["--workers", "2", "--out", str(tmp_path / "b")]) == 0
 

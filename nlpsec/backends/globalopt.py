@@ -88,7 +88,7 @@ CELL_TOL_SHARE = 0.25
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "work_limit": WORK_LIMIT, "time_limit": None,
              "memory_limit": MEMORY_LIMIT, "chain": True, "seeds": 4, "sca": True,
-             "bound_options": None, "bound": None}
+             "bound_options": None, "bound": None, "nlp": None}
 
 
 @dataclass(frozen=True)
@@ -267,6 +267,11 @@ def _check_options(scenario: Scenario, scheme_trajectory, scheme: str, options: 
             raise ValueError("bound must be a nlpsec.Bound computed for this scenario (upper_bound(scenario))")
         if given.options.feas_tol != bound_options.get("feas_tol", FEAS_TOL):
             raise ValueError("bound was computed at another feas_tol than bound_options asks for")
+    given_nlp = opts["nlp"]
+    if given_nlp is not None and not (isinstance(given_nlp, Solution) and given_nlp.backend == "nlp"
+                                      and given_nlp.scheme == "jtpo" and given_nlp.scenario == scenario):
+        raise ValueError("nlp must be the Solution of backend 'nlp', scheme 'jtpo', for this scenario "
+                         "(nlpsec.solve(scenario, backend='nlp'))")
     bound_options.setdefault("work_limit", int(BOUND_SHARE * opts["work_limit"]))
     if limit is not None:
         bound_options.setdefault("time_limit", BOUND_SHARE * limit)
@@ -280,7 +285,12 @@ def _check_options(scenario: Scenario, scheme_trajectory, scheme: str, options: 
 
 def _multistart(run: _Run, starts: int, workers, init, callback) -> Solution:
     """The NLP's multi-start, stopped by the user's callback or, under a time cap, at
-    ``SEARCH_SHARE`` of it."""
+    ``SEARCH_SHARE`` of it; the ``nlp`` option's Solution instead, when given."""
+    if run.opts["nlp"] is not None:
+        sol = run.opts["nlp"]
+        run.pool.consider(sol.trajectory, sol.power, "nlp multi-start")
+        run.budget.longest = max([run.budget.longest, *(r.wall_time for r in sol.starts)])
+        return sol
     search_end = run.budget.share_end(SEARCH_SHARE)
 
     def search_callback(r) -> bool:
@@ -466,7 +476,10 @@ def solve(
         chain on, its pivot search is off unless ``pivot_evals`` is given: the chain's
         bound supersedes it); ``bound``: a :class:`nlpsec.Bound` already computed for
         this scenario (at the default ``feas_tol``), used as the first bound instead of
-        computing it (the harness computes each case's bound once).
+        computing it; ``nlp``: the NLP backend's Solution of this scenario (scheme
+        ``jtpo``), used as the multi-start's result instead of running it (the harness
+        solves each case once per backend: with the same ``starts`` and ``seed`` and no
+        ``init``, the result is the same as without it).
 
     Returns
     -------
