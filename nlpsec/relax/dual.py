@@ -28,10 +28,10 @@ from ..scenario import Scenario
 from .bnb import BnBResult, slot_duals
 from .lagrangian import dual_value, lambda_ceiling
 from .pivot import PIVOT_RTOL, PIVOT_WINDOW, PivotResult, pivot_search, pivot_slot
-from .slots import Slots
-from .zero import ZERO_TRY, eve_closer_everywhere, rate_never_positive
+from .slots import REL, Slots
+from .zero import ZERO_TRY, eve_closer_everywhere, rate_ceiling, rate_never_positive
 
-__all__ = ["Bound", "BoundOptions", "BOUND_STATUSES", "COARSE_RTOL", "upper_bound"]
+__all__ = ["Bound", "BoundOptions", "BOUND_STATUSES", "COARSE_RTOL", "WORK_LIMIT", "upper_bound"]
 
 #: ``optimal``: the branch and bound of every slot at the reported λ closed to the
 #: tolerance. ``max_iter``: a box or round limit stopped it, ``time_limit``: the clock
@@ -41,6 +41,9 @@ BOUND_STATUSES = ("optimal", "max_iter", "time_limit", "solver_error")
 
 #: Tolerance of the branch and bounds that only steer the λ search.
 COARSE_RTOL = 1e-3
+#: Boxes :func:`upper_bound` examines at most by default (then a valid, looser bound with
+#: status ``max_iter``): about a minute of a 2-core machine, so that no input runs without end.
+WORK_LIMIT = 50_000_000
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ class BoundOptions:
     feas_tol: float = FEAS_TOL
     pivot_evals: int = 384
     time_limit: float | None = None
-    work_limit: int | None = None
+    work_limit: int | None = WORK_LIMIT
 
     @property
     def coarse_rtol(self) -> float:
@@ -178,7 +181,7 @@ def upper_bound(
     feas_tol: float = FEAS_TOL,
     pivot_evals: int = 384,
     time_limit: float | None = None,
-    work_limit: int | None = None,
+    work_limit: int | None = WORK_LIMIT,
 ) -> Bound:
     """A certified upper bound on the optimal AESR of problem (7) [bits/channel use].
 
@@ -209,9 +212,10 @@ def upper_bound(
         and each branch and bound counts its open boxes at their box bounds: the value
         is still a valid (looser) bound, with status ``time_limit``. Where it binds, the
         result depends on the machine's speed at that moment.
-    work_limit : int, optional
-        Boxes all branch and bounds may examine together: the same cut as
-        ``time_limit``'s (status ``max_iter``), the same on every machine.
+    work_limit : int or None
+        Boxes all branch and bounds may examine together (default :data:`WORK_LIMIT`;
+        None: no limit): the same cut as ``time_limit``'s (status ``max_iter``), the same
+        on every machine.
 
     Returns
     -------
@@ -234,6 +238,17 @@ def upper_bound(
             boxes=0, wall_time=time.perf_counter() - t0, scenario=scenario, options=opts, dual_value=0.0,
             zero_certificate=True,
             message="Eve is at least as close as Bob at every reachable point: no design has a positive rate",
+        )
+    ceiling = (1.0 - scenario.eps_bob) * rate_ceiling(s) * (1.0 + 1e3 * REL)
+    if ceiling <= atol:
+        # Bob and Eve (nearly) coincide: no rate exceeds the ceiling anywhere, at any power
+        n = scenario.N
+        return Bound(
+            value=float(ceiling), status="optimal", lam=0.0, slot_values=np.full(n, ceiling),
+            slot_lower=np.zeros(n), boxes=0, wall_time=time.perf_counter() - t0, scenario=scenario, options=opts,
+            dual_value=float(ceiling),
+            message=f"Bob and Eve are {math.hypot(*(s.eve - s.bob)):.3g} m apart: no design's rate exceeds "
+                    f"{ceiling:.3g} bits/channel use",
         )
     deadline = None if time_limit is None else t0 + float(time_limit)
 
@@ -271,6 +286,7 @@ def upper_bound(
         boxes = work.boxes
         closed = closed and pv.closed
         value = min(value, pv.value)
+    value = min(value, ceiling)   # every rate is below it: valid whatever the search found
     status, message = _status(value, out_of_time(), work.spent() and not closed, closed, opts, len(evals), pv)
     return Bound(
         value=float(value) if math.isfinite(value) else math.inf, status=status, lam=float(best_lam),

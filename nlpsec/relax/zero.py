@@ -18,11 +18,28 @@ from .boxes import Boxes, bisect, feasible_point, initial_boxes, misses_discs
 from .kernels import box_bound
 from .slots import REL, Slots, dist2_range, xy
 
-__all__ = ["ZERO_TRY", "eve_closer_everywhere", "rate_never_positive"]
+__all__ = ["ZERO_TRY", "eve_closer_everywhere", "rate_never_positive", "rate_ceiling"]
 
 #: A bound at most this [bits/channel use] is tried for an exact 0
 #: (:func:`rate_never_positive`): tolerances and margins alone give about 1e-11 to 1e-9.
 ZERO_TRY = 1e-6
+
+
+def rate_ceiling(s: Slots) -> float:
+    """An upper bound [bits/channel use] of the bracket R(q, P) of eq. (4) at every
+    position q and every power P >= 0, from the distance δ between Bob and Eve alone.
+
+    Horizontally, d_e <= d_b + δ (triangle inequality), so b = xi0 / (d_e^2 + H^2) >=
+    xi0 / ((d_b + δ)^2 + H^2), and where a > b, log2(1 + aP) - log2(1 + bP) <= log2(a / b)
+    <= log2(((d_b + δ)^2 + H^2) / (d_b^2 + H^2)) = log2(1 + (2 d_b δ + δ^2) / (d_b^2 + H^2))
+    <= log2(1 + δ / H + δ^2 / H^2) (as 2 d_b H <= d_b^2 + H^2); where a <= b the log terms
+    are <= 0; the dispersion terms only subtract. Rounded outward. Where Bob and Eve
+    (nearly) coincide, this settles the optimum at once, where boxes would have to become
+    tiny to show that the rate is (nearly) 0 everywhere.
+    """
+    delta = float(np.hypot(*(s.eve - s.bob))) * (1.0 + REL)
+    r = delta / math.sqrt(s.h2) * (1.0 + REL)
+    return math.log1p(r + r * r) / LN2 * (1.0 + REL) + 1e-300
 
 
 def eve_closer_everywhere(s: Slots) -> bool:

@@ -7,9 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from conftest import random_designs, scenarios
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve, trajectories, upper_bound
 from nlpsec.relax.slots import Slots
+from nlpsec.relax.zero import rate_ceiling
 
 
 def _rates_on_the_sets(s, rng, k=4000):
@@ -80,3 +84,24 @@ def test_error_probabilities_of_one_half_and_above_are_rejected():
     # L = 1 a feasible design would beat the bound (0.6081 > 0.1275)
     with pytest.raises(ValueError, match=r"eps_eve must be in the open interval \(0, 0.5\)"):
         Scenario.paper(eps_eve=0.999, L=1, eve=(200.0, 0.0))
+
+
+@settings(max_examples=40)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31))
+def test_the_rate_ceiling_is_above_the_rate_everywhere(scenario, seed):
+    rng = np.random.default_rng(seed)
+    s = Slots.of(scenario)
+    x = rng.uniform(-2000.0, 2000.0, 2000)
+    y = rng.uniform(-2000.0, 2000.0, 2000)
+    p = rng.uniform(0.0, 1.0, 2000) ** 3 * 10 * s.p_max
+    assert np.all(np.nan_to_num(s.rate(x, y, p), nan=-np.inf) <= rate_ceiling(s))
+
+
+def test_bob_and_eve_nearly_at_one_point_is_settled_at_once():
+    # the rate is (nearly) 0 everywhere; boxes would have to become tiny to show it
+    s = Scenario.paper(T=6.0, H=40.0, v_max=500.0, L=math.inf, bob=(0.0, -8e-287), eve=(-9e-292, 5e-324),
+                       q_start=(-895.8, -869.7), q_end=(-571.5, 359.4))
+    b = upper_bound(s)
+    assert b.status == "optimal" and b.boxes == 0 and 0.0 < b.value < 1e-280
+    for q, P in random_designs(s, np.random.default_rng(1), 10):
+        assert aesr(s, q, P) <= b.value
