@@ -25,8 +25,9 @@ import numpy as np
 
 from .sampler import SAMPLER_RANGES
 
-#: A geometry whose certified bound is at most this [bits/channel use] has optimum 0
-#: (to the global backend's default atol): reported as such, never as a 100 % gap.
+#: A scenario whose certified bound is at most this [bits/channel use] counts as one of
+#: optimum 0 in the statistics (no design can send a meaningful secret rate there), never
+#: as a 100 % gap; the global backend certifies to a finer absolute tolerance.
 ZERO_OPTIMUM = 1e-5
 
 

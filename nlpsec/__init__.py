@@ -26,7 +26,7 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 __all__ = [
     "Scenario", "InfeasibleScenarioError", "Solution", "StartResult", "SolverStats", "STATUSES", "SOLUTION_PRESENT",
     "SCHEMES", "BACKENDS", "solve", "aesr", "check_feasible", "secrecy_rates", "FEAS_TOL",
-    "Bound", "upper_bound", "Certificate",
+    "Bound", "upper_bound", "Certificate", "__version__",
 ]
 
 #: Names served from :mod:`nlpsec.relax` on first use: the relaxation's compiled kernels

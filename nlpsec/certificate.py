@@ -47,6 +47,9 @@ class Certificate:
         The first bound's multiplier λ of (3a) [1/W].
     chain_lam : float or None
         The chain relaxation's λ [1/W] (None when it did not run).
+    energy_bound : float or None
+        The budget-exact bound (:mod:`nlpsec.relax.energy`) [bits/channel use], when the
+        budget's dual gap made it run.
     chain_rounds, chain_cells : int
         Rounds of the chain's DP and cells alive at the end.
     boxes : int
@@ -69,6 +72,7 @@ class Certificate:
     first_bound_status: str
     lam: float
     chain_lam: float | None = None
+    energy_bound: float | None = None
     chain_rounds: int = 0
     chain_cells: int = 0
     boxes: int = 0

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .knapsack import max_plus
 from .model import FEAS_TOL, check_feasible, secrecy_rates
 from .scenario import Scenario
 from .trajectories import along_polyline
 
-__all__ = ["via_point_design", "budget_power", "priced_power", "dual_pruned_power", "feasible_blend", "project_path"]
+__all__ = ["via_point_design", "budget_power", "priced_power", "best_power", "dual_pruned_power", "feasible_blend",
+           "project_path"]
 
 
 def via_point_design(scenario: Scenario, k: int, point) -> tuple[np.ndarray, np.ndarray] | None:
@@ -94,6 +96,30 @@ def priced_power(scenario: Scenario, trajectory, lam: float, points: int = 401) 
             keep[n] = min(P[n], budget)
             budget -= keep[n]
         P = keep
+    return np.minimum(P, s.p_max)
+
+
+def best_power(scenario: Scenario, trajectory, levels: int = 200) -> np.ndarray:
+    """The best powers [W] for a fixed trajectory on the grid P = j P_max / ``levels``
+    (j = 0..levels): the largest Σ_n [R_n(P_n)]^+ of eq. (4) with the budget (3a) kept
+    exactly, by a knapsack over the slots (:func:`nlpsec.knapsack.max_plus`). Feasible for
+    (3a), (3b) by construction.
+
+    Why: on a fixed trajectory the problem is a knapsack of energy, and a weak link's
+    best use of it (one slot at P_max and none else, say) is not a local search's; this
+    is the exact optimum up to the grid, and against the Lagrangian at the same
+    trajectory it shows how much the budget's dual leaves open there."""
+    s = scenario
+    q = np.asarray(trajectory, float)
+    grid = np.arange(levels + 1) * (s.p_max / levels)
+    rate = np.stack([secrecy_rates(s, q, np.full(s.N, p)) for p in grid], axis=1)   # [.]^+
+    on = np.flatnonzero(rate.max(axis=1) > 0.0)
+    P = np.zeros(s.N)
+    if on.size == 0:
+        return P
+    budget = int(np.floor(s.N * s.p_avg / (s.p_max / levels) * (1.0 - 1e-12)))
+    _, choice = max_plus(rate[on], min(budget, on.size * levels), keep=True)
+    P[on] = grid[choice]
     return np.minimum(P, s.p_max)
 
 

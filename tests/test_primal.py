@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 import nlpsec
 from nlpsec import Scenario, aesr, check_feasible, trajectories
-from nlpsec.primal import budget_power, priced_power, project_path, via_point_design
+from nlpsec.primal import best_power, budget_power, priced_power, project_path, via_point_design
 
 
 def test_via_point_design_is_feasible_and_finds_the_hidden_positive_rate():
@@ -58,3 +58,18 @@ def test_priced_power_is_feasible_and_sends_only_where_the_price_pays(scenario, 
     full = priced_power(scenario.replace(p_avg_dbm=scenario.p_max_dbm), q, lam)
     sends = full > 0
     assert np.all(nlpsec.secrecy_rates(scenario, q, full, clip=False)[sends] - lam * full[sends] > 0)
+
+
+@settings(max_examples=25)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31))
+def test_best_power_is_feasible_and_beats_every_allocation_on_its_grid(scenario, seed):
+    rng = np.random.default_rng(seed)
+    q, _ = next(random_designs(scenario, rng, 1))
+    P = best_power(scenario, q, levels=20)
+    assert check_feasible(scenario, q, P).ok and np.all(P >= 0.0)
+    # random allocations on the same grid within the budget never do better
+    for _ in range(20):
+        j = rng.integers(0, 21, scenario.N) * (rng.random(scenario.N) < 0.3)
+        other = j * scenario.p_max / 20
+        if check_feasible(scenario, q, other).ok:
+            assert aesr(scenario, q, other) <= aesr(scenario, q, P) + 1e-12

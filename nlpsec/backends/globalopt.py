@@ -53,9 +53,11 @@ from ..certificate import Certificate
 from ..model import FEAS_TOL, aesr as exact_aesr, check_feasible
 from ..multistart import check_run_arguments
 from ..parallel import auto_workers, default_workers
-from ..primal import budget_power, dual_pruned_power, feasible_blend, priced_power, project_path, via_point_design
-from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lambda_ceiling, split_allocations,
-                     upper_bound)
+from ..primal import (best_power, budget_power, dual_pruned_power, feasible_blend, priced_power, project_path,
+                      via_point_design)
+from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lagrangian_bound, lambda_ceiling,
+                     split_allocations, upper_bound)
+from ..relax.energy import energy_bound
 from ..relax.chain.refine import BYTES_PER_CELL, DP_WEIGHT
 from ..scenario import Scenario
 from ..solution import SOLUTION_PRESENT, Solution
@@ -85,8 +87,11 @@ CHAIN_RESERVE = 0.05
 CHAIN_SLICE = 0.25
 #: The chain's cells get this share of ``tol`` as their branch-and-bound tolerance.
 CELL_TOL_SHARE = 0.25
+#: Power bins of the budget-exact bound (:mod:`nlpsec.relax.energy`), tried in turn while
+#: the gap is open: each transmitting slot may get one bin's energy for free.
+ENERGY_BINS = (160, 640)
 
-_DEFAULTS = {"tol": 1e-3, "atol": 1e-5, "work_limit": WORK_LIMIT, "time_limit": None,
+_DEFAULTS = {"tol": 1e-3, "atol": 1e-7, "work_limit": WORK_LIMIT, "time_limit": None,
              "memory_limit": MEMORY_LIMIT, "chain": True, "seeds": 4, "sca": True,
              "bound_options": None, "bound": None, "nlp": None}
 
@@ -333,10 +338,14 @@ def _heuristics(run: _Run) -> None:
             pool.consider(r.trajectory, r.power, top.how + " + ipopt")
         if pool.value <= value0:
             break
-    # the relaxation's own allocation of the budget on the best trajectory, refined
+    # the relaxation's own allocation of the budget on the best trajectory, refined; and the
+    # exact allocation on it (a knapsack of energy), refined
     if not run.closed() and bound.lam > 0:
         top = pool.best
         run.refine_path(top.trajectory, bound.lam, top.how + ", priced")
+    if not run.closed():
+        top = pool.best
+        run.refine_from(top.trajectory, best_power(scenario, top.trajectory), top.how + ", best power")
     # starts from the relaxation: the best slots' relaxed optima as via points
     pts = bound.slot_points
     if not run.closed() and pts is not None and run.opts["seeds"]:
@@ -349,6 +358,40 @@ def _heuristics(run: _Run) -> None:
             d = via_point_design(scenario, int(k), pts[k, :2])
             if d is not None:
                 run.refine_from(*d, f"via slot {k}")
+
+
+def _budget_dual_gap(run: _Run, feas_tol: float) -> float:
+    """How far the Lagrangian of (3a) at the best design's trajectory lies above the exact
+    best allocation on it (relative), the budget's own dual gap there: where it exceeds
+    tol, no relaxation of the trajectory alone can certify the design."""
+    scenario, top = run.scenario, run.pool.best
+    lam = design_lambda(scenario, top.trajectory, lam_hi=lambda_ceiling(Slots.of(scenario, feas_tol)))
+    floor = lagrangian_bound(scenario, top.trajectory, lam)
+    exact = exact_aesr(scenario, top.trajectory, best_power(scenario, top.trajectory))
+    return (floor - max(exact, top.aesr)) / floor if floor > 0 else 0.0
+
+
+def _energy(run: _Run, feas_tol: float) -> float | None:
+    """The budget-exact bound (:mod:`nlpsec.relax.energy`) when the budget's dual gap at
+    the best design's trajectory is above tol: its value (the run's bound becomes the
+    smaller), or None when it does not run."""
+    if run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0:
+        return None
+    if _budget_dual_gap(run, feas_tol) <= run.opts["tol"]:
+        return None
+    s, best = Slots.of(run.scenario, run.bound.options.feas_tol), None
+    for bins in ENERGY_BINS:
+        if run.budget.work_left() <= 0 or run.budget.time_left() <= 0:
+            break
+        e = energy_bound(s, bins, box_budget=run.budget.work_left())
+        run.budget.spent += e.boxes
+        if math.isfinite(e.value):
+            best = e.value if best is None else min(best, e.value)
+            run.ub = min(run.ub, e.value)
+            log.info("global: budget-exact bound %.6f (%d bins)", e.value, bins)
+        if run.closed():
+            break
+    return best
 
 
 def _chain_lambda(run: _Run, q0: np.ndarray, feas_tol: float) -> float:
@@ -455,7 +498,7 @@ def solve(
     init : Solution or (trajectory [m], power [W]), optional
         A feasible design; the result is never worse than it.
     **options
-        ``tol`` (relative, default 1e-3) and ``atol`` (bits/channel use, default 1e-5):
+        ``tol`` (relative, default 1e-3) and ``atol`` (bits/channel use, default 1e-7):
         the run stops with status ``optimal`` once upper_bound - aesr <=
         max(tol * upper_bound, atol). ``work_limit`` (default :data:`WORK_LIMIT`) work
         units of the relaxation (module docstring): the first bound gets up to half of it
@@ -503,8 +546,9 @@ def solve(
         run.pool.consider(*user, "init")
     nlp_sol = _multistart(run, starts, workers, init, callback) if not run.closed() else None
     _heuristics(run)
+    energy = _energy(run, feas_tol)
     chain_lam, state = _chain(run, workers, feas_tol)
-    return _result(run, nlp_sol, chain_lam, state, feas_tol)
+    return _result(run, nlp_sol, chain_lam, state, feas_tol, energy)
 
 
 def _stopped_by(run: _Run, state) -> str:
@@ -518,7 +562,8 @@ def _stopped_by(run: _Run, state) -> str:
     return "memory_limit" if state.reason == "cell budget" else "chain_done"
 
 
-def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: float) -> Solution:
+def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: float,
+            energy: float | None = None) -> Solution:
     """The best candidate as a Solution, with its certificate."""
     scenario, bound, ub = run.scenario, run.bound, run.ub
     tol, atol = run.opts["tol"], run.opts["atol"]
@@ -526,6 +571,7 @@ def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: flo
     value = best.aesr
     boxes = bound.boxes + (state.boxes if state is not None else 0)
     common = dict(first_bound=bound.value, first_bound_status=bound.status, lam=bound.lam, chain_lam=chain_lam,
+                  energy_bound=energy,
                   chain_rounds=state.rounds if state else 0, chain_cells=state.cells if state else 0,
                   boxes=int(boxes), work=int(run.budget.spent), candidates=len(run.pool.items), best_from=best.how,
                   tol=tol, atol=atol)

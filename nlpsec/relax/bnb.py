@@ -49,10 +49,13 @@ class BnBResult:
 def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
                      max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = SPLITS_Q,
                      deadline: float | None = None, max_per_group: int | None = None,
-                     split_by_first: bool = False, box_budget: int | None = None) -> BnBResult:
+                     split_by_first: bool = False, box_budget: int | None = None, g_prange=None) -> BnBResult:
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP for
     each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1, by0, by1, rho)
-    arrays, group g also requires q within rho[g] of the box [bx0, bx1] x [by0, by1].
+    arrays, group g also requires q within rho[g] of the box [bx0, bx1] x [by0, by1]; with
+    ``g_prange`` = (p_lo, p_hi) arrays [W], group g's power lies in [p_lo[g], p_hi[g]]
+    instead of [0, P_max] (its bound stays valid: a group's value is the largest bound of
+    the boxes it dropped, and at least 0, whatever its feasible points say).
 
     Each group stops when its open boxes' bounds are within ``atol + rtol * |best value
     found|`` of that value. ``max_boxes`` (open boxes at once) and ``max_rounds``
@@ -65,7 +68,7 @@ def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
     first-order bound alone (:func:`nlpsec.relax.boxes.bisect`), for small boxes such as
     the chain's cells.
     """
-    boxes = initial_boxes(s, g_slot, g_pivot, splits_q)
+    boxes = initial_boxes(s, g_slot, g_pivot, splits_q, g_prange)
     n_groups = g_slot.size
     lower = np.full(n_groups, -np.inf)
     arg_p = np.zeros(n_groups)

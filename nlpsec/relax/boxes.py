@@ -112,9 +112,10 @@ def _project_once(s: Slots, slot, x, y, pivot=None):
     return x, y, ok
 
 
-def initial_boxes(s: Slots, g_slot, g_pivot=None, splits_q: int = SPLITS_Q) -> Boxes:
+def initial_boxes(s: Slots, g_slot, g_pivot=None, splits_q: int = SPLITS_Q, g_prange=None) -> Boxes:
     """``splits_q``^2 * SPLITS_P boxes per group g (slot ``g_slot[g]``) covering S_n's
-    bounding box (intersected with the pivot set's, see :func:`misses_discs`) x [0, P_max]."""
+    bounding box (intersected with the pivot set's, see :func:`misses_discs`) x [0, P_max],
+    or x [p_lo[g], p_hi[g]] [W] with ``g_prange`` = (p_lo, p_hi)."""
     splits_p = SPLITS_P
     x_lo, x_hi, y_lo, y_hi = (a[g_slot] for a in s.bounding_box())
     if g_pivot is not None:
@@ -136,7 +137,8 @@ def initial_boxes(s: Slots, g_slot, g_pivot=None, splits_q: int = SPLITS_Q) -> B
 
     x0, x1 = cut(x_lo, x_hi, tq, ix, splits_q - 1)
     y0, y1 = cut(y_lo, y_hi, tq, iy, splits_q - 1)
-    p0, p1 = cut(np.zeros(g_slot.size), np.full(g_slot.size, s.p_max), tp, ip, splits_p - 1)
+    p_lo, p_hi = (np.zeros(g_slot.size), np.full(g_slot.size, s.p_max)) if g_prange is None else g_prange
+    p0, p1 = cut(np.asarray(p_lo, float), np.asarray(p_hi, float), tp, ip, splits_p - 1)
     return Boxes(grp, x0, x1, y0, y1, p0, p1)
 
 

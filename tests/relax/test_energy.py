@@ -1,0 +1,54 @@
+"""The budget-exact bound (nlpsec.relax.energy): above every design check_feasible accepts,
+and tight where the Lagrangian of (3a) is loose.
+
+A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
+"""
+
+import numpy as np
+import pytest
+from conftest import random_designs, scenarios
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nlpsec import Scenario, aesr, check_feasible, solve
+from nlpsec.primal import best_power
+from nlpsec.relax.energy import energy_bound
+from nlpsec.relax.slots import Slots
+
+# a weak link where one slot at P_max spends most of the budget and the rest cannot make
+# another slot's rate positive: the Lagrangian of (3a) lets 1.2 slots send at P_max
+TWELVE = dict(T=24, dt=2, L=100, H=200, v_max=30, p_max_dbm=30, p_avg_dbm=20, xi0_db=50, eps_bob=4.1725e-7,
+              eps_eve=1.799e-3, bob=(-75.0, 111.8), eve=(327.7, -398.3), q_start=(153.5, 54.3),
+              q_end=(-198.4, 11.1))
+
+
+@settings(max_examples=15)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31), bins=st.sampled_from([1, 3, 16, 64]))
+def test_the_energy_bound_is_above_random_feasible_designs(scenario, seed, bins):
+    rng = np.random.default_rng(seed)
+    e = energy_bound(Slots.of(scenario), bins)
+    for q, P in random_designs(scenario, rng, 10):
+        assert aesr(scenario, q, P) <= e.value
+        # the exact allocation on the same trajectory, and the design at every tolerance
+        assert aesr(scenario, q, best_power(scenario, q, levels=64)) <= e.value
+        wide = np.minimum(P * (1 + 0.999e-6), scenario.p_max * (1 + 0.999e-6))
+        if check_feasible(scenario, q, wide).ok:
+            assert aesr(scenario, q, wide) <= e.value
+
+
+def test_the_energy_bound_certifies_the_weak_link_that_the_lagrangian_cannot():
+    s = Scenario.paper(**TWELVE)
+    design = solve(s, backend="nlp", starts=4, workers=1)
+    e = energy_bound(Slots.of(s), 640)
+    assert e.closed and design.aesr <= e.value <= design.aesr * (1 + 1e-4)
+    coarse = energy_bound(Slots.of(s), 80)
+    assert coarse.value >= e.value            # each slot's free energy shrinks with the bins
+    with pytest.raises(ValueError, match="bins must be"):
+        energy_bound(Slots.of(s), 0)
+
+
+def test_the_global_backend_closes_the_budget_gap_of_a_weak_link():
+    s = Scenario.paper(**TWELVE)
+    sol = solve(s, backend="global", starts=4, workers=1)
+    assert sol.status == "optimal" and sol.certificate.energy_bound is not None
+    assert sol.certificate.energy_bound == sol.upper_bound and sol.certified_gap <= 1e-3
