@@ -111,6 +111,10 @@ BYTES_PER_CELL = 512
 #: Work units the chain spends (over all calls) before :func:`stalled` may stop it: its
 #: first rounds are not a rate.
 STALL_AFTER = 7_500_000
+#: The chain stops for stalling only when, at its current rate, it would need this many
+#: times the work left to get below the known bound: its progress comes in steps (a
+#: round that prunes many cells after several that split), so a slow stretch is no proof.
+STALL_MARGIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -358,7 +362,7 @@ class ChainRelaxation:
             self.history.append((self.work, self.best_value))
             ran = self.work - self.history[0][0]
             if (useful_below is not None and ran >= min(STALL_AFTER, 0.5 * horizon)
-                    and stalled(self.history, useful_below, horizon - used)):
+                    and stalled(self.history, useful_below, (horizon - used) * STALL_MARGIN)):
                 log.info("chain: stopped at %.6f, above the known bound %.6f, and not getting there "
                          "in the %d work units left at its current rate", self.best_value, useful_below,
                          horizon - used)
