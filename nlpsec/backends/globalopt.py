@@ -88,8 +88,13 @@ CHAIN_SLICE = 0.25
 #: The chain's cells get this share of ``tol`` as their branch-and-bound tolerance.
 CELL_TOL_SHARE = 0.25
 #: Power bins of the budget-exact bound (:mod:`nlpsec.relax.energy`), tried in turn while
-#: the gap is open: each transmitting slot may get one bin's energy for free.
-ENERGY_BINS = (160, 640)
+#: the gap is open and each count lowers the bound: each transmitting slot may get one
+#: bin's energy for free, and the coarse count is cheap; where even the finest bins do
+#: not lower the bound, the trajectory's coupling is what is open, not the budget.
+ENERGY_BINS = (40, 160, 640)
+#: The budget-exact bound's share of the work limit, at most (the chain needs the rest
+#: where the trajectory's coupling is what is open).
+ENERGY_SHARE = 0.2
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-7, "work_limit": WORK_LIMIT, "time_limit": None,
              "memory_limit": MEMORY_LIMIT, "chain": True, "seeds": 4, "sca": True,
@@ -373,23 +378,33 @@ def _budget_dual_gap(run: _Run, feas_tol: float) -> float:
 
 def _energy(run: _Run, feas_tol: float) -> float | None:
     """The budget-exact bound (:mod:`nlpsec.relax.energy`) when the budget's dual gap at
-    the best design's trajectory is above tol: its value (the run's bound becomes the
-    smaller), or None when it does not run."""
+    the best design's trajectory is above tol and at least half the run's gap (else the
+    trajectory's coupling is what is open, which this bound leaves as the first bound
+    does): its value (the run's bound becomes the smaller), or None when it does not run."""
     if run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0:
         return None
-    if _budget_dual_gap(run, feas_tol) <= run.opts["tol"]:
+    dual_gap = _budget_dual_gap(run, feas_tol)
+    if dual_gap <= run.opts["tol"] or dual_gap < 0.5 * (run.ub - run.pool.value) / run.ub:
         return None
     s, best = Slots.of(run.scenario, run.bound.options.feas_tol), None
+    share = int(ENERGY_SHARE * run.budget.work_limit)
     for bins in ENERGY_BINS:
-        if run.budget.work_left() <= 0 or run.budget.time_left() <= 0:
+        left = min(run.budget.work_left(), share)
+        if left <= 0 or run.budget.time_left() <= 0:
             break
-        e = energy_bound(s, bins, box_budget=run.budget.work_left())
+        e = energy_bound(s, bins, box_budget=left)
+        share -= e.boxes
         run.budget.spent += e.boxes
-        if math.isfinite(e.value):
-            best = e.value if best is None else min(best, e.value)
-            run.ub = min(run.ub, e.value)
-            log.info("global: budget-exact bound %.6f (%d bins)", e.value, bins)
-        if run.closed():
+        if not math.isfinite(e.value):
+            break
+        log.info("global: budget-exact bound %.6f (%d bins)", e.value, bins)
+        best = e.value if best is None else min(best, e.value)
+        # with K bins each transmitting slot may get Δ = P_max/K free: finer bins can
+        # lower this bound by at most that energy's worth, so where this one is far above
+        # the run's bound they cannot help
+        lower = e.value < run.ub
+        run.ub = min(run.ub, e.value)
+        if run.closed() or (not lower and e.value > run.ub * (1.0 + 4.0 / bins)):
             break
     return best
 

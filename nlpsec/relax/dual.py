@@ -231,25 +231,10 @@ def upper_bound(
     opts.check()
     t0 = time.perf_counter()
     s = Slots.of(scenario, feas_tol)
-    if eve_closer_everywhere(s):
-        n = scenario.N
-        return Bound(
-            value=0.0, status="optimal", lam=0.0, slot_values=np.zeros(n), slot_lower=np.zeros(n),
-            boxes=0, wall_time=time.perf_counter() - t0, scenario=scenario, options=opts, dual_value=0.0,
-            zero_certificate=True,
-            message="Eve is at least as close as Bob at every reachable point: no design has a positive rate",
-        )
+    settled = _settled_at_once(s, opts, t0)
+    if settled is not None:
+        return settled
     ceiling = (1.0 - scenario.eps_bob) * rate_ceiling(s) * (1.0 + 1e3 * REL)
-    if ceiling <= atol:
-        # Bob and Eve (nearly) coincide: no rate exceeds the ceiling anywhere, at any power
-        n = scenario.N
-        return Bound(
-            value=float(ceiling), status="optimal", lam=0.0, slot_values=np.full(n, ceiling),
-            slot_lower=np.zeros(n), boxes=0, wall_time=time.perf_counter() - t0, scenario=scenario, options=opts,
-            dual_value=float(ceiling),
-            message=f"Bob and Eve are {math.hypot(*(s.eve - s.bob)):.3g} m apart: no design's rate exceeds "
-                    f"{ceiling:.3g} bits/channel use",
-        )
     deadline = None if time_limit is None else t0 + float(time_limit)
 
     def out_of_time() -> bool:
@@ -293,6 +278,27 @@ def upper_bound(
         slot_values=bb.upper, slot_lower=bb.lower, boxes=int(boxes), wall_time=time.perf_counter() - t0,
         message=message, pivot=pv, slot_points=np.column_stack([bb.arg_x, bb.arg_y, bb.arg_p]), **common,
     )
+
+
+def _settled_at_once(s: Slots, opts: BoundOptions, t0: float) -> Bound | None:
+    """The bound where the geometry alone settles it, or None: 0 where Eve is at least as
+    close as Bob at every reachable point; the ceiling of every rate where Bob and Eve
+    (nearly) coincide and it is below ``atol``."""
+    scenario, n = s.scenario, s.N
+    common = dict(slot_lower=np.zeros(n), boxes=0, scenario=scenario, options=opts)
+    if eve_closer_everywhere(s):
+        return Bound(value=0.0, status="optimal", lam=0.0, slot_values=np.zeros(n), dual_value=0.0,
+                     zero_certificate=True, wall_time=time.perf_counter() - t0,
+                     message="Eve is at least as close as Bob at every reachable point: no design has a "
+                             "positive rate", **common)
+    ceiling = (1.0 - scenario.eps_bob) * rate_ceiling(s) * (1.0 + 1e3 * REL)
+    if ceiling <= opts.atol:
+        # Bob and Eve (nearly) coincide: no rate exceeds the ceiling anywhere, at any power
+        return Bound(value=float(ceiling), status="optimal", lam=0.0, slot_values=np.full(n, ceiling),
+                     dual_value=float(ceiling), wall_time=time.perf_counter() - t0,
+                     message=f"Bob and Eve are {math.hypot(*(s.eve - s.bob)):.3g} m apart: no design's rate "
+                             f"exceeds {ceiling:.3g} bits/channel use", **common)
+    return None
 
 
 class _Work:
