@@ -101,6 +101,27 @@ settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci")
 
+
+def _import_the_project():
+    """Import every module of nlpsec and compare now.
+
+    Hypothesis also draws constants it finds in the project's loaded modules, so the
+    examples of a derandomized test would depend on which modules the tests before it
+    (on its worker) imported; with all of them loaded first, every test sees the same
+    examples in any order, on any worker."""
+    import importlib
+    import pkgutil
+
+    import compare
+
+    for pkg in (nlpsec, compare):
+        for mod in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
+            if not mod.name.endswith("__main__"):
+                importlib.import_module(mod.name)
+
+
+_import_the_project()
+
 coord = st.floats(-1000.0, 1000.0, allow_nan=False)
 point = st.tuples(coord, coord)
 

@@ -39,7 +39,9 @@ def test_bound_is_above_random_feasible_designs(scenario, seed):
 def test_bound_is_above_the_backends(backend, scenario):
     opts = {"starts": 4, "workers": 1} if backend == "nlp" else {"sca_max_iter": 40}
     sol = solve(scenario, backend=backend, **opts)
-    b = upper_bound(scenario)
+    # a bound stopped by its work limit is still a bound (only looser), and some of these
+    # scenarios take the default limit's tens of seconds to close
+    b = upper_bound(scenario, work_limit=2_000_000)
     assert sol.aesr is not None
     assert b.value >= sol.aesr
 

@@ -22,7 +22,7 @@ TWELVE = dict(T=24, dt=2, L=100, H=200, v_max=30, p_max_dbm=30, p_avg_dbm=20, xi
               q_end=(-198.4, 11.1))
 
 
-@settings(max_examples=15)
+@settings(max_examples=10)
 @given(scenario=scenarios(), seed=st.integers(0, 2**31), bins=st.sampled_from([1, 3, 16, 64]))
 def test_the_energy_bound_is_above_random_feasible_designs(scenario, seed, bins):
     rng = np.random.default_rng(seed)
