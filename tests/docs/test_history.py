@@ -1,5 +1,5 @@
 """The product speaks to users: no run history in the README, the docs, the examples and
-the modules this check covers (history lives in CHANGELOG.md and the commit messages)."""
+every module, test and benchmark (history lives in CHANGELOG.md and the commit messages)."""
 
 import re
 from pathlib import Path
@@ -9,7 +9,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 #: Run history: a session, a commit hash, an issue number.
 HISTORY = [
-    ("the word session", re.compile(r"\bsessions?\b", re.I)),
+    # (pytest's fixture scope "session" is the test framework's word, not history)
+    ("the word session", re.compile(r"(?<!scope=\")\bsessions?\b", re.I)),
     ("a commit hash", re.compile(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b")),
     ("an issue number", re.compile(r"\bissues? ?#?\d+|#\d+\b", re.I)),
 ]
@@ -18,12 +19,9 @@ FILES = sorted(
     + [p for p in (ROOT / "docs").rglob("*") if p.suffix in (".md", ".py", ".rst", ".html", ".txt")
        and not {"_build", "auto_tutorials", "generated"} & set(p.parts)]
     + list((ROOT / "examples").glob("*.py"))
-    + [p for p in (ROOT / "tests" / "docs").glob("*.py") if p.name != "test_history.py"]
-    + [ROOT / "nlpsec" / name for name in ("scenario.py", "model.py", "parallel.py", "starts.py",
-                                           "trajectories.py", "scaling.py", "_version.py")]
-    + [ROOT / "nlpsec" / "backends" / name for name in ("__init__.py", "_common.py")]
-    + [ROOT / "tests" / name for name in ("test_scenario.py", "test_model.py", "test_trajectories.py",
-                                          "test_parallel.py")]
+    + [ROOT / ".ci" / "run"]
+    + [p for top in ("nlpsec", "compare", "benchmarks", "tests") for p in (ROOT / top).rglob("*.py")
+       if p.name != "test_history.py" and "__pycache__" not in p.parts]
 )
 
 
