@@ -60,10 +60,13 @@ def _pct_range(values: list[float]) -> str:
 def headline_rows(doc: dict, scheme: str = "jtpo") -> tuple[list[str], list[list[str]]]:
     """Per blocklength L: the range over T of the certified gap, (bound - AESR) / bound,
     of the SCA's (Algorithm 1) and of the NLP's design of ``scheme``; the bound is the
-    case's certified upper bound on the optimum of (7)."""
+    case's tightest certified upper bound on the optimum of (7), the one the harness's
+    tables use (:func:`compare.records.case_bound`)."""
+    from compare.records import case_bound
+
     by_L: dict[float, dict] = {}
     for case in doc["cases"]:
-        bound = (case.get("bound") or {}).get("value")
+        bound = case_bound(case)
         if bound is None or not bound > 0:
             continue
         L = float(case["scenario"]["L"])
@@ -114,7 +117,8 @@ def quickstart_markdown(path: Path = COMMANDS) -> str:
 
 def _quickstart_text(path: Path) -> str:
     what = ("The first runs the paper's study (T = 40 to 80 s, L = 100, 400 and 1000, every scheme, the\n"
-            "SCA and the NLP, and the certified bound per case) and writes `results/`: `gap.md`,\n"
+            "SCA, the NLP and the global backend, and the certified bound per case) and writes\n"
+            "`results/`: `gap.md`,\n"
             "`gap.json`, `against_paper.md` and the figures. The second runs the test suite.")
     if not Path(path).exists():
         return (what + " Their times\non 2 cores, install included, are not recorded yet: "
