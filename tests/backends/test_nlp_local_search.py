@@ -162,8 +162,8 @@ def test_pool_running_reflects_this_process_pool():
     assert not parallel.pool_running()
 
 
-# Random geometries of the harness's study (results/geometries/gap.json), T = 50-90 s:
-# 45 and 46 have a weak positive optimum (the global backend's certified designs:
+# Random geometries with the paper's radio parameters, T = 50-90 s (labelled by their
+# draw): 45 and 46 have a weak positive optimum (the global backend's certified designs:
 # 0.0061015139 and 0.0046240807) that the multi-start alone misses; 0 has none (Eve is
 # closer than Bob wherever the UAV can be).
 WEAK = {
