@@ -52,14 +52,14 @@ def via_point_design(scenario: Scenario, k: int, point) -> tuple[np.ndarray, np.
 
 def budget_power(scenario: Scenario, trajectory) -> np.ndarray:
     """Powers [W] for a fixed trajectory: P_max on the slots of best rate at P_max (only
-    those with a positive rate), in that order, until the budget N * P_bar is spent
-    (the last one gets the remainder). Feasible for (3a), (3b) by construction."""
+    those with a positive rate), in that order (equal rates in slot order), until the
+    budget N * P_bar is spent (the last one gets the remainder). Feasible for (3a), (3b) by construction."""
     s = scenario
     N = s.N
     rate = secrecy_rates(s, trajectory, np.full(N, s.p_max), clip=False)
     budget = N * s.p_avg
     P = np.zeros(N)
-    for n in np.argsort(-rate):
+    for n in np.argsort(-rate, kind="stable"):
         if rate[n] <= 0 or budget <= 0:
             break
         P[n] = min(s.p_max, budget)
@@ -90,7 +90,7 @@ def priced_power(scenario: Scenario, trajectory, lam: float, points: int = 401) 
         earned = rate[np.arange(s.N), k]
         per_watt = np.where(P > 0, earned / np.where(P > 0, P, 1.0), -np.inf)
         keep = np.zeros(s.N)
-        for n in np.argsort(-per_watt):
+        for n in np.argsort(-per_watt, kind="stable"):
             if P[n] <= 0 or budget <= 0:
                 break
             keep[n] = min(P[n], budget)

@@ -354,7 +354,7 @@ def _heuristics(run: _Run) -> None:
     # starts from the relaxation: the best slots' relaxed optima as via points
     pts = bound.slot_points
     if not run.closed() and pts is not None and run.opts["seeds"]:
-        order = np.argsort(-np.nan_to_num(bound.slot_lower, nan=-np.inf))
+        order = np.argsort(-np.nan_to_num(bound.slot_lower, nan=-np.inf), kind="stable")
         for k in order[: run.opts["seeds"]]:
             if not np.isfinite(bound.slot_lower[k]) or bound.slot_lower[k] <= 0:
                 continue

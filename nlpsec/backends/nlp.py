@@ -841,7 +841,8 @@ def _reachable_scan(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndar
     first = np.ceil(np.linalg.norm(pts - np.asarray(s.q_start), axis=1) / s.step - 1e-9).astype(int)
     last = np.floor(N - 1 - np.linalg.norm(pts - np.asarray(s.q_end), axis=1) / s.step + 1e-9).astype(int)
     slot_rate, slot_point = np.full(N, -np.inf), np.full(N, -1)
-    for i in np.argsort(-best):  # best first: a slot takes the first point that reaches it
+    # best first (ties in index order, on every machine): a slot takes the first point that reaches it
+    for i in np.argsort(-best, kind="stable"):
         if best[i] <= 0.0:
             break
         lo, hi = max(first[i], 0), min(last[i], N - 1)
@@ -923,7 +924,8 @@ def _guided(scenario: Scenario, results, fixed: bool, options: dict, settings: I
         out += [StartResult(index=-1, seed=0, kind=f"{kind}-design", status="inaccurate",
                             message="a relaxation-guided design itself: no solver point was better", aesr=None,
                             wall_time=0.0, trajectory=q, power=P) for kind, q, P in designs]
-    return [_onto(scenario, r) if small is not None else r for r in out]
+    # a solve that failed without a point (a solver error) has nothing to resample
+    return [_onto(scenario, r) if small is not None and r.trajectory is not None else r for r in out]
 
 
 def refine(scenario: Scenario, results, fixed: bool, options: dict, workers) -> tuple[list, dict]:

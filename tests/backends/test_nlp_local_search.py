@@ -252,3 +252,17 @@ def test_grow_moves_fill_a_hole_where_the_budget_binds():
     assert holed.converged and holed.power[35] < 1e-6 * s.p_max and holed.aesr < 0.99 * sol.aesr
     filled, moves, _ = nlp._grow_moves(s, holed, False, settings)
     assert moves >= 1 and filled.aesr == pytest.approx(sol.aesr, rel=1e-6)
+
+
+def test_a_guided_solve_that_fails_without_a_point_is_a_status(monkeypatch):
+    """A guided start whose Ipopt call raised (a solver error, no point) on the coarse grid
+    is a status among the starts, not an error of the whole solve."""
+    s = WEAK[45].replace(dt=0.5)
+    assert nlp._coarse_scenario(s, nlp._DEFAULTS["coarse"], False) is not None   # the guided starts run there
+    failed = nlpsec.solution.StartResult(index=-1, seed=0, kind="guided:hover", status="solver_error",
+                                         message="raised inside CasADi", aesr=None, wall_time=0.0)
+    monkeypatch.setattr(nlp, "_guided_task", lambda task: failed)
+    sol = solve(s, starts=2, workers=1)
+    assert sol.status in nlpsec.SOLUTION_PRESENT or sol.status == "solver_error"
+    if sol.aesr is not None:
+        assert_valid_solution(sol)

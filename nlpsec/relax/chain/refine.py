@@ -451,7 +451,7 @@ class ChainRelaxation:
             k = budget // 3
             if k < 1:
                 return None, "cell budget"   # the bound so far stands
-            keep = idx[np.argsort(-through[idx])[:k]]
+            keep = idx[np.argsort(-through[idx], kind="stable")[:k]]
             split = np.zeros_like(split)
             split[keep] = True
         return split, ""
