@@ -9,7 +9,7 @@ before Bob). ``fine``: T = 60 s at dt = 0.25 s and 0.01 s (N = 240 and 6000).
 tiny optimum hidden in one slot (T = 87 s). ``weak``: a slow UAV on a weak link
 (T = 121 s, v_max 5 m/s, xi0 50 dB, L = inf). Each row: the design's AESR, the certified
 upper bound, the certified gap (bound - AESR) / bound, the status (``optimal`` iff the
-gap is within tol / atol = 1e-5), what ended the run, the work spent and the wall time
+gap is within the backend's tol / atol), what ended the run, the work spent and the wall time
 (median over repeats). The global backend's default work limit unless ``--work-limit``;
 no time cap unless ``--time-limit``. Writes ``benchmarks/results/global.json``.
 """
