@@ -130,9 +130,9 @@ def _quickstart_text(path: Path) -> str:
     load = (machine.get("load_average_after") or machine.get("load_average") or [float("nan")] * 3)[-1]
     study, tests = by_name["quickstart-study"], by_name["quickstart-tests"]
     return (what + f" In a fresh clone on {machine.get('cpus', '?')} cores, install\nincluded, they took "
-            f"about {_minutes(study['wall_time'])} and {_minutes(tests['wall_time'])} with a load average of "
-            f"{load:.1f} from other work\n(`{COMMANDS.relative_to(ROOT)}`, measured by "
-            "`python docs/tools/time_commands.py`; less on a quiet machine).")
+            f"about {_minutes(study['wall_time'])} and {_minutes(tests['wall_time'])} (a load average of "
+            f"{load:.1f} over the run, the commands' own work included;\n`{COMMANDS.relative_to(ROOT)}`, "
+            "measured by `python docs/tools/time_commands.py`; more on a busy machine).")
 
 
 def statuses_markdown() -> str:
