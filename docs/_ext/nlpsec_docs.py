@@ -53,8 +53,9 @@ def md_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def _pct_range(values: list[float]) -> str:
-    lo, hi = min(values), max(values)
-    return f"{100 * lo:.2f} %" if f"{100 * lo:.2f}" == f"{100 * hi:.2f}" else f"{100 * lo:.2f} to {100 * hi:.2f} %"
+    """The range of ``values`` [%] as text."""
+    lo, hi = f"{min(values):.2f}", f"{max(values):.2f}"
+    return f"{lo} %" if lo == hi else f"{lo} to {hi} %"
 
 
 def headline_rows(doc: dict, scheme: str = "jtpo") -> tuple[list[str], list[list[str]]]:
@@ -62,7 +63,7 @@ def headline_rows(doc: dict, scheme: str = "jtpo") -> tuple[list[str], list[list
     of the SCA's (Algorithm 1) and of the NLP's design of ``scheme``; the bound is the
     case's tightest certified upper bound on the optimum of (7), the one the harness's
     tables use (:func:`compare.records.case_bound`)."""
-    from compare.records import case_bound
+    from compare.records import case_bound, certified_gap
 
     by_L: dict[float, dict] = {}
     for case in doc["cases"]:
@@ -74,7 +75,7 @@ def headline_rows(doc: dict, scheme: str = "jtpo") -> tuple[list[str], list[list
         entry["T"].append(float(case["scenario"]["T"]))
         for row in case["rows"]:
             if row["scheme"] == scheme and row["backend"] in ("sca", "nlp") and row.get("aesr") is not None:
-                entry[row["backend"]].append((bound - row["aesr"]) / bound)
+                entry[row["backend"]].append(certified_gap(bound, row["aesr"]))
     header = ["L [channel uses]", "T [s]", "SCA (Algorithm 1): certified gap",
               "multi-start NLP: certified gap"]
     rows = []
