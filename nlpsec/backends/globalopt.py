@@ -57,7 +57,7 @@ from ..primal import (best_power, budget_power, dual_pruned_power, feasible_blen
                       via_point_design)
 from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lagrangian_bound, lambda_ceiling,
                      split_allocations, upper_bound)
-from ..relax.energy import energy_bound
+from ..relax.energy import EnergyRefinement
 from ..relax.chain.refine import BYTES_PER_CELL, DP_WEIGHT
 from ..scenario import Scenario
 from ..solution import SOLUTION_PRESENT, Solution
@@ -85,15 +85,15 @@ CHAIN_RESERVE = 0.05
 #: cells: a call starts with one and must leave room for splits and the next), each
 #: followed by an Ipopt start from its best path when that path is new.
 CHAIN_SLICE = 0.25
+#: A call of the chain (after its first) that lowers its bound by less than this share
+#: of the gap left ends it ("chain_done"): it is at the Lagrangian of its λ, which only
+#: the budget-exact bound can get below, and gets the work left.
+CHAIN_PROGRESS = 0.02
 #: The chain's cells get this share of ``tol`` as their branch-and-bound tolerance.
 CELL_TOL_SHARE = 0.25
-#: Power bins of the budget-exact bound (:mod:`nlpsec.relax.energy`), tried in turn while
-#: the gap is open and each count lowers the bound: each transmitting slot may get one
-#: bin's energy for free, and the coarse count is cheap; where even the finest bins do
-#: not lower the bound, the trajectory's coupling is what is open, not the budget.
-ENERGY_BINS = (40, 160, 640)
-#: The budget-exact bound's share of the work limit, at most (the chain needs the rest
-#: where the trajectory's coupling is what is open).
+#: The budget-exact bound's share of the work limit before the chain runs, at most (the
+#: chain needs the rest where the trajectory's coupling is what is open); after the
+#: chain, it may refine on with the work the chain left.
 ENERGY_SHARE = 0.2
 
 _DEFAULTS = {"tol": 1e-3, "atol": 1e-7, "work_limit": WORK_LIMIT, "time_limit": None,
@@ -196,6 +196,7 @@ class _Run:
     pool: CandidatePool
     bound: Bound
     ub: float
+    energy_work: int = 0    # work of the budget-exact refinement charged to the budget so far
 
     def closed(self) -> bool:   # a failed (infinite) bound never closes the gap
         tol, atol = self.opts["tol"], self.opts["atol"]
@@ -376,37 +377,45 @@ def _budget_dual_gap(run: _Run, feas_tol: float) -> float:
     return (floor - max(exact, top.aesr)) / floor if floor > 0 else 0.0
 
 
-def _energy(run: _Run, feas_tol: float) -> float | None:
-    """The budget-exact bound (:mod:`nlpsec.relax.energy`) when the budget's dual gap at
-    the best design's trajectory is above tol and at least half the run's gap (else the
+def _energy(run: _Run, feas_tol: float, refinement: EnergyRefinement | None = None,
+            share: float = ENERGY_SHARE) -> EnergyRefinement | None:
+    """The budget-exact bound (:class:`nlpsec.relax.energy.EnergyRefinement`), refined
+    with up to ``share`` of the work limit while the gap is open (the run's bound becomes
+    the smaller). Without ``refinement`` it starts only when the budget's dual gap at the
+    best design's trajectory is above tol and at least half the run's gap (else the
     trajectory's coupling is what is open, which this bound leaves as the first bound
-    does): its value (the run's bound becomes the smaller), or None when it does not run."""
+    does). Returns the refinement (to go on with later), or None when it did not run."""
     if run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0:
+        return refinement
+    if refinement is None:
+        dual_gap = _budget_dual_gap(run, feas_tol)
+        if dual_gap <= run.opts["tol"] or dual_gap < 0.5 * (run.ub - run.pool.value) / run.ub:
+            return None
+    if run.budget.work_left() <= 0 or run.budget.time_left() <= 0:
+        return refinement
+    if refinement is None:
+        refinement = _new_energy(run)
+        if refinement is None:
+            return None
+    w0 = refinement.work
+    run.budget.spent += w0 - run.energy_work     # its first bins, when new
+    left = min(run.budget.work_left(), int(share * run.budget.work_limit))
+    inc = run.pool.value
+    tol, atol = run.opts["tol"], run.opts["atol"]
+    state = refinement.refine(inc, target=max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9), work_limit=left)
+    run.budget.spent += refinement.work - w0
+    run.energy_work = refinement.work
+    log.info("global: budget-exact bound %.6f (%d bins, %s)", state.value, state.bins, state.reason)
+    run.ub = min(run.ub, state.value)
+    return refinement
+
+
+def _new_energy(run: _Run) -> EnergyRefinement | None:
+    """A fresh budget-exact refinement where the gap is still open, else None."""
+    if (run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0 or run.budget.work_left() <= 0
+            or run.budget.time_left() <= 0):
         return None
-    dual_gap = _budget_dual_gap(run, feas_tol)
-    if dual_gap <= run.opts["tol"] or dual_gap < 0.5 * (run.ub - run.pool.value) / run.ub:
-        return None
-    s, best = Slots.of(run.scenario, run.bound.options.feas_tol), None
-    share = int(ENERGY_SHARE * run.budget.work_limit)
-    for bins in ENERGY_BINS:
-        left = min(run.budget.work_left(), share)
-        if left <= 0 or run.budget.time_left() <= 0:
-            break
-        e = energy_bound(s, bins, box_budget=left)
-        share -= e.boxes
-        run.budget.spent += e.boxes
-        if not math.isfinite(e.value):
-            break
-        log.info("global: budget-exact bound %.6f (%d bins)", e.value, bins)
-        best = e.value if best is None else min(best, e.value)
-        # with K bins each transmitting slot may get Δ = P_max/K free: finer bins can
-        # lower this bound by at most that energy's worth, so where this one is far above
-        # the run's bound they cannot help
-        lower = e.value < run.ub
-        run.ub = min(run.ub, e.value)
-        if run.closed() or (not lower and e.value > run.ub * (1.0 + 4.0 / bins)):
-            break
-    return best
+    return EnergyRefinement(Slots.of(run.scenario, run.bound.options.feas_tol), box_budget=run.budget.work_left())
 
 
 def _chain_lambda(run: _Run, q0: np.ndarray, feas_tol: float) -> float:
@@ -453,6 +462,7 @@ def _chain(run: _Run, workers, feas_tol: float):
                             threads=2 if workers != 1 and default_workers() >= 2 else 1)
     budget.spent = spent0 + chain.work
     seeded, state = None, None   # the chain path last given to Ipopt
+    last = None                  # the chain's bound after its last call
     while not run.closed():
         inc = max(pool.value, 0.0)
         target = max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9)   # closes the gap
@@ -481,6 +491,10 @@ def _chain(run: _Run, workers, feas_tol: float):
                 run.refine_path(q, lam, "chain path")
         if state.reason != "work" or chain.rounds == rounds:
             break   # the chain is done (or not even one round fits): the bound so far stands
+        if last is not None and last - state.value < CHAIN_PROGRESS * (state.value - max(pool.value, 0.0)):
+            state = dataclasses.replace(state, reason="stalled")
+            break
+        last = state.value
     return lam, state
 
 
@@ -563,7 +577,12 @@ def solve(
     _heuristics(run)
     energy = _energy(run, feas_tol)
     chain_lam, state = _chain(run, workers, feas_tol)
-    return _result(run, nlp_sol, chain_lam, state, feas_tol, energy)
+    if energy is not None or (state is not None and state.reason != "work"):
+        # the work the chain left (it stalled at its λ's Lagrangian, or finished) goes to
+        # the budget-exact bound: where the budget's dual is what is open, only it helps
+        energy = _energy(run, feas_tol, energy or _new_energy(run), share=1.0)
+    value = energy.best_value if energy is not None else None
+    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if value is not None and math.isfinite(value) else None)
 
 
 def _stopped_by(run: _Run, state) -> str:

@@ -21,6 +21,13 @@ feas_tol). With w_n(k) >= max over S_n x bin k of [R]^+ (the branch and bound of
 a knapsack (:func:`nlpsec.knapsack.max_plus`). The slots stay independent (each q_n in
 its own S_n): this closes the budget's gap, not the trajectory's. Each transmitting slot
 may get up to Δ of energy for free, so K is raised until the bound stops improving.
+
+:class:`EnergyRefinement` is the same bound with bins of several widths, refined where
+the knapsack's best assignments go (branch and bound over the bins): a bin is split in
+four only where a good assignment uses it, and a bin that no assignment above a
+threshold t can use is pruned for good, the bound becoming max(t, knapsack over the bins
+left), as in the chain relaxation (:mod:`nlpsec.relax.chain.refine`). Fine bins, and so
+little free energy per slot, then cost only where the power of a good design can lie.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ from ..knapsack import max_plus
 from .bnb import branch_and_bound
 from .slots import REL, Slots
 
-__all__ = ["EnergyBound", "energy_bound"]
+__all__ = ["EnergyBound", "EnergyRefinement", "EnergyState", "energy_bound"]
 
 
 @dataclass(frozen=True)
@@ -77,3 +84,227 @@ def energy_bound(s: Slots, bins: int, *, rtol: float = 1e-4, atol: float = 1e-9,
     total = 0.0 if on.size == 0 else max_plus(w[on], min(budget, on.size * (bins - 1)))
     value = (1.0 - s.scenario.eps_bob) * total / N
     return EnergyBound(value * (1.0 + 1e3 * REL) + 1e3 * REL, bins, bb.boxes, bb.closed)
+
+
+#: Bins of each slot at the start of :class:`EnergyRefinement`.
+START_BINS = 40
+#: Splits in four, at most, from a start bin to the finest (START_BINS 4^LEVELS bins).
+LEVELS = 6
+#: The knapsack's budget in units of the finest bins alive, at most (its DP arrays have
+#: one entry per unit and slot): bins are not split below the width that keeps it so.
+MAX_UNITS = 1 << 18
+#: Bins whose best assignment is above threshold + this fraction of the slack are split.
+SPLIT_FRACTION = 0.5
+#: Rounds without a lower bound after which :meth:`EnergyRefinement.refine` stops
+#: ("stalled"): where the trajectory's coupling, not the budget, is what is open, the
+#: bins' splits lower nothing.
+STALL_ROUNDS = 4
+#: Work units of one knapsack entry per bin (a DP step is one vector operation over the
+#: budget's units per bin; a box bound costs about this many of its entries).
+DP_ENTRIES_PER_UNIT = 1000
+
+
+@dataclass(frozen=True)
+class EnergyState:
+    """What :meth:`EnergyRefinement.refine` established: ``value`` [bits/channel use]
+    bounds the AESR of every design that passes ``check_feasible`` at the relaxation's
+    ``feas_tol``; ``bins`` alive, ``rounds``, ``work`` (boxes plus knapsack entries /
+    :data:`DP_ENTRIES_PER_UNIT`, over all calls); ``power`` [W] (N,): the lower ends of
+    the bins of a best assignment (a hint for the primal); ``reason``: why the call
+    stopped ("target", "work", "no split", "stalled")."""
+
+    value: float
+    bins: int
+    rounds: int
+    work: int
+    power: np.ndarray | None
+    reason: str
+
+
+class EnergyRefinement:
+    """The budget-exact bound (module docstring) refined by branch and bound over the
+    power bins.
+
+    Each slot n's power range [0, P_max'] is covered by bins [a, b] of a grid of G =
+    START_BINS 4^LEVELS units of Δ = P_max' / G, each charged its lower end a (a design's
+    P_n lies in some bin with a Δ <= P_n, so Σ a_n <= B = floor(N P_bar' / Δ)), and
+    valued w >= max over S_n x [a Δ, b Δ] of [R]^+ (:mod:`nlpsec.relax.bnb`; a child bin
+    at most its parent). For a bin c of slot n, the best knapsack total with slot n in c
+    is w_c + max over e of F_n(e) + G_n(B - a_c - e) (F, G: the best totals of the slots
+    before and after n within a charge), so the bins of no assignment above the
+    threshold leave, and the bins of the best ones are split.
+
+    Parameters
+    ----------
+    s : Slots
+        The relaxation (its ``feas_tol``).
+    rtol, atol : float
+        Each bin's branch-and-bound tolerance [relative, bits/channel use].
+    box_budget : int, optional
+        Boxes the first bins' branch and bound may examine (then their values are valid,
+        looser); :meth:`refine` gives the new bins its own work limit.
+    """
+
+    def __init__(self, s: Slots, *, rtol: float = 1e-4, atol: float = 1e-9, box_budget: int | None = None) -> None:
+        self.s, self.rtol, self.atol = s, float(rtol), float(atol)
+        self.grid = START_BINS * 4**LEVELS
+        self.delta = s.p_max / self.grid
+        self.work = 0
+        self.rounds = 0
+        self.pruned_max = -math.inf      # largest assignment total through a pruned bin (sum units)
+        self.best_value = math.inf
+        self.best_power: np.ndarray | None = None
+        width = self.grid // START_BINS
+        a = np.tile(np.arange(START_BINS, dtype=np.int64) * width, s.N)
+        self.slot = np.repeat(np.arange(s.N), START_BINS)
+        self.a, self.b = a, a + width
+        self.value = self._values(self.slot, self.a, self.b, np.full(a.size, np.inf), box_budget)
+
+    def _values(self, slot, a, b, parent, box_budget: int | None) -> np.ndarray:
+        """w >= max over S_n x bin of [R]^+ per bin (at most its parent's), >= 0."""
+        lo = np.maximum(a * self.delta * (1.0 - 1e-9), 0.0)
+        hi = np.where(b >= self.grid, self.s.p_max, np.minimum(b * self.delta * (1.0 + 1e-9), self.s.p_max))
+        bb = branch_and_bound(self.s, 0.0, slot, rtol=self.rtol, atol=self.atol, max_boxes=4_000_000,
+                              max_rounds=400, g_prange=(lo, hi), box_budget=box_budget)
+        self.work += bb.boxes
+        up = np.where(np.isnan(bb.upper), np.inf, bb.upper)
+        return np.minimum(np.maximum(up, 0.0), parent)
+
+    def _units(self) -> tuple[int, int]:
+        """(the grid units of one knapsack unit: the narrowest bin alive, the budget B in
+        those units), B widened outward."""
+        u = int(np.min(self.b - self.a))
+        budget = int(math.floor(self.s.N * self.s.p_avg / (u * self.delta) * (1.0 + 1e-8)))
+        return u, budget
+
+    def _to_aesr(self, total: float) -> float:
+        v = (1.0 - self.s.scenario.eps_bob) * max(total, 0.0) / self.s.N
+        return v * (1.0 + 1e3 * REL) + 1e3 * REL
+
+    def _from_aesr(self, value: float) -> float:
+        return value / (1.0 - self.s.scenario.eps_bob) * self.s.N * (1.0 - 1e3 * REL) - 1e3 * REL * self.s.N
+
+    def _knapsack(self, thr: float):
+        """(total, per-bin best totals through it, a best assignment's bins) over the
+        slots with a positive bin; the others add 0 at charge 0. A bin's total is exact
+        where it is above ``thr`` (sum units), else an upper estimate of it."""
+        u, budget = self._units()
+        on = np.unique(self.slot[self.value > 0.0])
+        if on.size == 0 or not np.all(np.isfinite(self.value)):
+            total = 0.0 if on.size == 0 else math.inf
+            return total, np.full(self.value.size, total), None
+        charge = (self.a // u).astype(np.int64)
+        rows = [np.flatnonzero(self.slot == n) for n in on]
+        # forward[i][e]: best total of the slots on[:i] with charge <= e (-inf: none fits)
+        forward = np.empty((on.size + 1, budget + 1))
+        forward[0] = 0.0
+        for i, r in enumerate(rows):
+            forward[i + 1] = _step(forward[i], charge[r], self.value[r])
+        backward = np.zeros(budget + 1)
+        through = np.full(self.value.size, -np.inf)
+        exact = 0
+        for i in range(on.size - 1, -1, -1):
+            r = rows[i]
+            f = forward[i]
+            # an upper estimate first (both tables are nondecreasing in the charge), the
+            # exact value only where the estimate is above the threshold
+            t = budget - charge[r]
+            fits = t >= 0
+            tt = np.maximum(t, 0)
+            through[r] = np.where(fits, self.value[r] + f[tt] + backward[tt], -np.inf)
+            for k, c in zip(r[fits & (through[r] > thr)], t[fits & (through[r] > thr)]):
+                through[k] = self.value[k] + np.max(f[: c + 1] + backward[c::-1])
+                exact += c + 1
+            backward = _step(backward, charge[r], self.value[r])
+        self.work += (self.value.size * (budget + 1) * 2 + exact) // DP_ENTRIES_PER_UNIT
+        total = float(forward[-1][-1])
+        # a best assignment, slot by slot from the last
+        power = np.zeros(self.s.N)
+        e = budget
+        for i in range(on.size - 1, -1, -1):
+            r = rows[i]
+            ok = charge[r] <= e
+            cand = np.where(ok, forward[i][np.maximum(e - charge[r], 0)] + self.value[r], -np.inf)
+            j = int(np.argmax(cand))
+            power[on[i]] = self.a[r[j]] * self.delta
+            e -= int(charge[r[j]])
+        # slots without a positive bin: through = total (they are never pruned or split)
+        rest = ~np.isin(self.slot, on)
+        through[rest] = total
+        return total, through, power
+
+    def refine(self, incumbent: float, *, target: float, work_limit: int) -> EnergyState:
+        """Prune and split until the bound is at most ``target`` [bits/channel use] or
+        this call has spent ``work_limit`` work units. Bins are pruned just below
+        ``target`` (above ``incumbent``, a feasible design's AESR), so the bound can still
+        reach it; a later call with a lower target cannot get below this one."""
+        w0 = self.work
+        inc = max(incumbent, 0.0)
+        prune_at = inc + max(target - inc, 0.0) * (1.0 - 1e-3)
+        thr = self._from_aesr(prune_at) if prune_at > 0 else -math.inf
+        reason, flat = "no split", 0
+        while True:
+            total, through, power = self._knapsack(thr)
+            self.rounds += 1
+            value = self._to_aesr(max(total, self.pruned_max)) if math.isfinite(total) else math.inf
+            flat = 0 if value < self.best_value * (1.0 - 1e-9) else flat + 1
+            if value < self.best_value:
+                self.best_value, self.best_power = value, power
+            if self.best_value <= target:
+                reason = "target"
+                break
+            if flat >= STALL_ROUNDS:
+                reason = "stalled"
+                break
+            dead = through <= thr
+            if np.any(dead):
+                self.pruned_max = max(self.pruned_max, float(np.max(through[dead])))
+                self._keep(~dead)
+                through = through[~dead]
+            if not math.isfinite(total):
+                break
+            width = self.b - self.a
+            lo = thr if math.isfinite(thr) else float(np.min(through))
+            cut = lo + SPLIT_FRACTION * (total - lo)
+            u, budget = self._units()
+            floor = max(1, u // 4) if budget * 4 <= MAX_UNITS else u
+            split = (through >= cut) & (width > 1) & (width // 4 >= floor) & (self.value > 0.0)
+            if not np.any(split):
+                reason = "no split"
+                break
+            if self.work - w0 + 4 * int(np.count_nonzero(split)) * 50 > work_limit:
+                reason = "work"
+                break
+            self._split(split, max(work_limit - (self.work - w0), 1))
+            if self.work - w0 >= work_limit:
+                reason = "work"
+                break
+        return EnergyState(self.best_value, int(self.a.size), self.rounds, self.work, self.best_power, reason)
+
+    def _keep(self, keep: np.ndarray) -> None:
+        self.slot, self.a, self.b, self.value = self.slot[keep], self.a[keep], self.b[keep], self.value[keep]
+
+    def _split(self, mask: np.ndarray, box_budget: int) -> None:
+        sl, a, b, v = self.slot[mask], self.a[mask], self.b[mask], self.value[mask]
+        w = (b - a) // 4
+        ka = np.concatenate([a + j * w for j in range(4)])
+        kb = np.concatenate([a + (j + 1) * w for j in range(4)])
+        ks, kv = np.tile(sl, 4), np.tile(v, 4)
+        kv = self._values(ks, ka, kb, kv, box_budget)
+        self._keep(~mask)
+        order = np.lexsort((np.concatenate([self.a, ka]), np.concatenate([self.slot, ks])))
+        self.slot = np.concatenate([self.slot, ks])[order]
+        self.a = np.concatenate([self.a, ka])[order]
+        self.b = np.concatenate([self.b, kb])[order]
+        self.value = np.concatenate([self.value, kv])[order]
+
+
+def _step(dp: np.ndarray, charge: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """One slot added to a knapsack table: new[e] = max over its bins c with charge[c]
+    <= e of dp[e - charge[c]] + value[c] (-inf where none fits)."""
+    new = np.full(dp.size, -np.inf)
+    for c, v in zip(charge, value):
+        c = int(c)
+        if c < dp.size:
+            np.maximum(new[c:], dp[: dp.size - c] + v, out=new[c:])
+    return new

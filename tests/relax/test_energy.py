@@ -7,12 +7,12 @@ A bound below a feasible AESR is a failing test: no tolerance is ever widened fo
 import numpy as np
 import pytest
 from conftest import random_designs, scenarios
-from hypothesis import given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve
 from nlpsec.primal import best_power
-from nlpsec.relax.energy import energy_bound
+from nlpsec.relax.energy import EnergyRefinement, energy_bound
 from nlpsec.relax.slots import Slots
 
 # a weak link where one slot at P_max spends most of the budget and the rest cannot make
@@ -34,6 +34,46 @@ def test_the_energy_bound_is_above_random_feasible_designs(scenario, seed, bins)
         wide = np.minimum(P * (1 + 0.999e-6), scenario.p_max * (1 + 0.999e-6))
         if check_feasible(scenario, q, wide).ok:
             assert aesr(scenario, q, wide) <= e.value
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(scenario=scenarios(), seed=st.integers(0, 2**31), calls=st.integers(1, 3),
+       u=st.floats(0.0, 1.0), w=st.floats(0.0, 1.0))
+def test_the_refined_energy_bound_is_above_random_feasible_designs(scenario, seed, calls, u, w):
+    # the bins are pruned against an incumbent and a target; the bound keeps every design
+    # whatever they are (a pruned bin's best assignment stays in the bound), so both are
+    # drawn between a good design and the first bound, where a bin of that design can be
+    # pruned (random designs, far below the optimum, would never see it)
+    rng = np.random.default_rng(seed)
+    designs = [(q, best_power(scenario, q, levels=64)) for q, _ in random_designs(scenario, rng, 4)]
+    good = solve(scenario, backend="nlp", starts=2, seed=seed % 1000, workers=1)
+    designs.append((good.trajectory, good.power))
+    wide = [(q, np.minimum(P * (1 + 0.999e-6), scenario.p_max * (1 + 0.999e-6))) for q, P in designs]
+    designs += [d for d in wide if check_feasible(scenario, *d).ok]
+    best = max(aesr(scenario, q, P) for q, P in designs)
+    assume(best > 0)    # (a design worth 0 is below any bound)
+    e = EnergyRefinement(Slots.of(scenario), box_budget=200_000)
+    first = e.refine(0.0, target=0.0, work_limit=0).value
+    assert first >= best
+    inc = best + u * (first - best)
+    for _ in range(calls):
+        assert e.refine(inc, target=inc + w * (first - inc), work_limit=50_000).value >= best
+
+
+def test_the_refined_energy_bound_certifies_the_weak_link_in_few_bins():
+    s = Scenario.paper(**TWELVE)
+    design = solve(s, backend="nlp", starts=4, workers=1)
+    a = EnergyRefinement(Slots.of(s))
+    state = a.refine(design.aesr, target=design.aesr * (1 + 1e-4), work_limit=20_000_000)
+    assert state.reason == "target" and design.aesr <= state.value <= design.aesr * (1 + 1e-4)
+    # the same inputs, the same bound and work (nothing depends on the machine)
+    b = EnergyRefinement(Slots.of(s))
+    again = b.refine(design.aesr, target=design.aesr * (1 + 1e-4), work_limit=20_000_000)
+    assert (again.value, again.work, again.bins) == (state.value, state.work, state.bins)
+    # an incumbent above the optimum prunes the bins of every design; the bound keeps them
+    c = EnergyRefinement(Slots.of(s))
+    for _ in range(3):
+        assert c.refine(1.2 * design.aesr, target=1.3 * design.aesr, work_limit=2_000_000).value >= design.aesr
 
 
 def test_the_energy_bound_certifies_the_weak_link_that_the_lagrangian_cannot():
