@@ -48,8 +48,8 @@ class Certificate:
     chain_lam : float or None
         The chain relaxation's λ [1/W] (None when it did not run).
     energy_bound : float or None
-        The budget-exact bound (:mod:`nlpsec.relax.energy`) [bits/channel use], when the
-        budget's dual gap made it run.
+        The budget-exact bound (:mod:`nlpsec.relax.energy`) [bits/channel use], when it
+        ran: the budget's dual gap made it run before the chain, or the chain left work.
     chain_rounds, chain_cells : int
         Rounds of the chain's DP and cells alive at the end.
     boxes : int

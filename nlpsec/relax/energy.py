@@ -90,9 +90,11 @@ def energy_bound(s: Slots, bins: int, *, rtol: float = 1e-4, atol: float = 1e-9,
 START_BINS = 40
 #: Splits in four, at most, from a start bin to the finest (START_BINS 4^LEVELS bins).
 LEVELS = 6
-#: The knapsack's budget in units of the finest bins alive, at most (its DP arrays have
-#: one entry per unit and slot): bins are not split below the width that keeps it so.
+#: The knapsack's budget in units of the finest bins alive, at most, and its tables'
+#: memory [bytes] (one float per unit and transmitting slot): bins are not split below
+#: the width that keeps both so.
 MAX_UNITS = 1 << 18
+MAX_TABLE_BYTES = 256 * 1024**2
 #: Bins whose best assignment is above threshold + this fraction of the slack are split.
 SPLIT_FRACTION = 0.5
 #: Rounds without a lower bound after which :meth:`EnergyRefinement.refine` stops
@@ -267,7 +269,9 @@ class EnergyRefinement:
             lo = thr if math.isfinite(thr) else float(np.min(through))
             cut = lo + SPLIT_FRACTION * (total - lo)
             u, budget = self._units()
-            floor = max(1, u // 4) if budget * 4 <= MAX_UNITS else u
+            n_on = np.unique(self.slot[self.value > 0.0]).size
+            finer = 4 * budget + 1
+            floor = max(1, u // 4) if finer <= MAX_UNITS and 8 * finer * (n_on + 1) <= MAX_TABLE_BYTES else u
             split = (through >= cut) & (width > 1) & (width // 4 >= floor) & (self.value > 0.0)
             if not np.any(split):
                 reason = "no split"

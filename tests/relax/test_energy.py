@@ -92,3 +92,17 @@ def test_the_global_backend_closes_the_budget_gap_of_a_weak_link():
     sol = solve(s, backend="global", starts=4, workers=1)
     assert sol.status == "optimal" and sol.certificate.energy_bound is not None
     assert sol.certificate.energy_bound == sol.upper_bound and sol.certified_gap <= 1e-3
+
+
+# a weak link of a slow UAV (5 m/s, 22 slots, a few of them transmitting): the uniform bins
+# left it at 0.32 % above the design, the refined ones certify it
+SLOW_WEAK = dict(T=44.0, dt=2.0, H=50.0, v_max=5.0, p_max_dbm=30.0, p_avg_dbm=24.1, xi0_db=50.0, L=400.0,
+                 eps_bob=1.179e-06, eps_eve=0.1285, bob=(366.2, -143.1), eve=(389.5, -334.3),
+                 q_start=(183.8, 154.6), q_end=(88.2, 257.4))
+
+
+def test_the_global_backend_certifies_a_slow_weak_link_with_refined_bins():
+    s = Scenario.paper(**SLOW_WEAK)
+    sol = solve(s, backend="global", workers=1)
+    assert sol.status == "optimal" and sol.certified_gap <= 1e-3
+    assert sol.certificate.energy_bound == sol.upper_bound < sol.certificate.first_bound
