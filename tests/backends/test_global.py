@@ -3,6 +3,7 @@
 A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -24,6 +25,28 @@ def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajector
     assert sol.status == "max_iter" and sol.certificate.stopped_by == "work_limit"
     assert sol.upper_bound >= sol.aesr and sol.certificate.work >= 3_000_000
     assert 1.0 < sol.certificate.chain_lam < 1.08 and sol.certificate.lam > 2.0
+
+
+def test_a_chain_that_stops_lowering_its_bound_hands_the_work_left_on(monkeypatch):
+    # the chain's second call lowers its bound by far less than CHAIN_PROGRESS of the gap
+    # (its values raised here to a plateau, still valid bounds): the run ends the chain
+    # there and gives the work left to the budget-exact bound
+    calls = []
+    real = globalopt.ChainRelaxation.refine
+
+    def plateau(self, incumbent, **kw):
+        state = real(self, incumbent, **kw)
+        calls.append(state.reason)
+        value = 1.05 * incumbent - 1e-9 * len(calls)
+        return dataclasses.replace(state, value=max(value, state.value))
+
+    monkeypatch.setattr(globalopt.ChainRelaxation, "refine", plateau)
+    s = Scenario.paper(T=25.0, L=400.0)
+    sol = solve(s, backend="global", work_limit=8_000_000, workers=1, starts=2)
+    assert_valid_solution(sol)
+    assert calls == ["work", "work"]
+    assert sol.status == "max_iter" and sol.certificate.energy_bound is not None
+    assert sol.upper_bound >= sol.aesr
 
 
 def test_the_same_call_gives_the_same_certificate_bit_for_bit():
