@@ -57,7 +57,7 @@ from ..primal import (best_power, budget_power, dual_pruned_power, feasible_blen
                       via_point_design)
 from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lagrangian_bound, lambda_ceiling,
                      split_allocations, upper_bound)
-from ..relax.energy import EnergyRefinement
+from ..relax.energy import MAX_TABLE_BYTES, EnergyRefinement, first_table_bytes
 from ..relax.chain.refine import BYTES_PER_CELL, DP_WEIGHT
 from ..scenario import Scenario
 from ..solution import SOLUTION_PRESENT, Solution
@@ -415,7 +415,11 @@ def _new_energy(run: _Run) -> EnergyRefinement | None:
     if (run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0 or run.budget.work_left() <= 0
             or run.budget.time_left() <= 0):
         return None
-    return EnergyRefinement(Slots.of(run.scenario, run.bound.options.feas_tol), box_budget=run.budget.work_left())
+    s = Slots.of(run.scenario, run.bound.options.feas_tol)
+    if first_table_bytes(s) > MAX_TABLE_BYTES:
+        log.info("global: the budget-exact bound's tables do not fit in %d bytes at N = %d", MAX_TABLE_BYTES, s.N)
+        return None
+    return EnergyRefinement(s, box_budget=run.budget.work_left())
 
 
 def _chain_lambda(run: _Run, q0: np.ndarray, feas_tol: float) -> float:

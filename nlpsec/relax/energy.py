@@ -41,7 +41,7 @@ from ..knapsack import max_plus
 from .bnb import branch_and_bound
 from .slots import REL, Slots
 
-__all__ = ["EnergyBound", "EnergyRefinement", "EnergyState", "energy_bound"]
+__all__ = ["EnergyBound", "EnergyRefinement", "EnergyState", "energy_bound", "first_table_bytes"]
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,14 @@ STALL_ROUNDS = 4
 DP_ENTRIES_PER_UNIT = 1000
 
 
+def first_table_bytes(s: Slots) -> int:
+    """Memory [bytes] of :class:`EnergyRefinement`'s first knapsack tables at most (one
+    float per budget unit and slot): where it exceeds :data:`MAX_TABLE_BYTES` (long
+    flights at fine time steps), the refinement does not fit."""
+    budget = math.floor(s.N * s.p_avg / (s.p_max / START_BINS) * (1.0 + 1e-8))
+    return 8 * (budget + 1) * (s.N + 1)
+
+
 @dataclass(frozen=True)
 class EnergyState:
     """What :meth:`EnergyRefinement.refine` established: ``value`` [bits/channel use]
@@ -113,7 +121,8 @@ class EnergyState:
     ``feas_tol``; ``bins`` alive, ``rounds``, ``work`` (boxes plus knapsack entries /
     :data:`DP_ENTRIES_PER_UNIT`, over all calls); ``power`` [W] (N,): the lower ends of
     the bins of a best assignment (a hint for the primal); ``reason``: why the call
-    stopped ("target", "work", "no split", "stalled")."""
+    stopped ("target", "work", "no split", "stalled", "empty": no live bin reaches the
+    pruning threshold, and what earlier calls pruned at a higher target holds the bound)."""
 
     value: float
     bins: int
@@ -184,7 +193,9 @@ class EnergyRefinement:
         return v * (1.0 + 1e3 * REL) + 1e3 * REL
 
     def _from_aesr(self, value: float) -> float:
-        return value / (1.0 - self.s.scenario.eps_bob) * self.s.N * (1.0 - 1e3 * REL) - 1e3 * REL * self.s.N
+        """The sum whose :meth:`_to_aesr` is at most ``value`` (its inverse, rounded down)."""
+        c = 1e3 * REL
+        return (value - c) / (1.0 + c) * self.s.N / (1.0 - self.s.scenario.eps_bob) * (1.0 - 1e-12)
 
     def _knapsack(self, thr: float):
         """(total, per-bin best totals through it, a best assignment's bins) over the
@@ -259,6 +270,11 @@ class EnergyRefinement:
                 reason = "stalled"
                 break
             dead = through <= thr
+            if np.all(dead):
+                # no live assignment reaches the threshold: the bound is what earlier
+                # calls pruned at a higher target, which none of these bins can lower
+                reason = "empty"
+                break
             if np.any(dead):
                 self.pruned_max = max(self.pruned_max, float(np.max(through[dead])))
                 self._keep(~dead)
@@ -283,7 +299,7 @@ class EnergyRefinement:
             if self.work - w0 >= work_limit:
                 reason = "work"
                 break
-        return EnergyState(self.best_value, int(self.a.size), self.rounds, self.work, self.best_power, reason)
+        return EnergyState(self.best_value, int(self.a.size), self.rounds, int(self.work), self.best_power, reason)
 
     def _keep(self, keep: np.ndarray) -> None:
         self.slot, self.a, self.b, self.value = self.slot[keep], self.a[keep], self.b[keep], self.value[keep]

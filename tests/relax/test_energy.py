@@ -4,6 +4,8 @@ and tight where the Lagrangian of (3a) is loose.
 A bound below a feasible AESR is a failing test: no tolerance is ever widened for it.
 """
 
+import math
+
 import numpy as np
 import pytest
 from conftest import random_designs, scenarios
@@ -12,7 +14,7 @@ from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve
 from nlpsec.primal import best_power
-from nlpsec.relax.energy import EnergyRefinement, energy_bound
+from nlpsec.relax.energy import MAX_TABLE_BYTES, EnergyRefinement, energy_bound, first_table_bytes
 from nlpsec.relax.slots import Slots
 
 # a weak link where one slot at P_max spends most of the budget and the rest cannot make
@@ -74,6 +76,31 @@ def test_the_refined_energy_bound_certifies_the_weak_link_in_few_bins():
     c = EnergyRefinement(Slots.of(s))
     for _ in range(3):
         assert c.refine(1.2 * design.aesr, target=1.3 * design.aesr, work_limit=2_000_000).value >= design.aesr
+    # a lower target after a higher one: the bins left cannot reach it, and the call says
+    # so instead of pruning them all
+    d = EnergyRefinement(Slots.of(s))
+    assert d.refine(design.aesr, target=0.052, work_limit=3_000_000).value >= design.aesr
+    late = d.refine(design.aesr, target=design.aesr / (1 - 1e-3), work_limit=3_000_000)
+    assert late.reason == "empty" and late.value >= design.aesr and late.bins > 0
+
+
+def test_a_target_within_the_rounding_of_the_first_bound_prunes_no_design():
+    # a UAV that hovers over Bob: the first knapsack is within 1e-7 of the design, and a
+    # target just below it must leave its bins (the pruning threshold is the exact inverse
+    # of the bound's outward rounding, which matters where eps_bob is large)
+    s = Scenario(T=2.0, dt=1.0, H=100.0, v_max=1e-3, p_max_dbm=30.0, p_avg_dbm=30.0, xi0_db=60.0, L=math.inf,
+                 eps_bob=0.4, eps_eve=0.01, bob=(0, 0), eve=(300, 0), q_start=(0, 0), q_end=(0, 0))
+    q, P = np.zeros((2, 2)), np.full(2, s.p_max)
+    assert check_feasible(s, q, P).ok
+    best = aesr(s, q, P)
+    first = EnergyRefinement(Slots.of(s)).refine(0.0, target=0.0, work_limit=0).value
+    state = EnergyRefinement(Slots.of(s)).refine(best, target=first - 1e-12, work_limit=10**6)
+    assert state.value >= best and isinstance(state.work, int)
+
+
+def test_the_first_tables_of_a_long_fine_flight_are_too_large_to_start():
+    s = Scenario.paper(T=60.0, dt=0.01)     # N = 6000
+    assert first_table_bytes(Slots.of(s)) > MAX_TABLE_BYTES >= first_table_bytes(Slots.of(Scenario.paper()))
 
 
 def test_the_energy_bound_certifies_the_weak_link_that_the_lagrangian_cannot():
