@@ -15,7 +15,8 @@ __all__ = ["Certificate", "STOPPED_BY"]
 #: (the same on every machine); ``time_limit``: the clock ended the run first (the result
 #: may differ between machines and runs); ``memory_limit``: the chain relaxation reached
 #: its cell budget; ``chain_done``: the chain relaxation could not lower its bound any
-#: further (no cell worth splitting, or no progress at its current rate); ``no_chain``:
+#: further (no cell worth splitting, or no progress at its current rate) and the
+#: budget-exact bound that got its work left stopped too; ``no_chain``:
 #: the chain relaxation was off; ``bound_failed``: the certified bound failed (no
 #: certificate).
 STOPPED_BY = ("tol", "work_limit", "time_limit", "memory_limit", "chain_done", "no_chain", "bound_failed")
@@ -48,12 +49,14 @@ class Certificate:
     chain_lam : float or None
         The chain relaxation's λ [1/W] (None when it did not run).
     energy_bound : float or None
-        The budget-exact bound (:mod:`nlpsec.relax.energy`) [bits/channel use], when it
-        ran: the budget's dual gap made it run before the chain, or the chain left work.
+        The budget-exact bound (:mod:`nlpsec.relax.energy`) [bits/channel use], or None
+        when it did not run (the budget's dual gap is not what is open, its tables do
+        not fit in memory, or the gap closed first) or stayed infinite.
     chain_rounds, chain_cells : int
         Rounds of the chain's DP and cells alive at the end.
     boxes : int
-        Boxes examined by every branch and bound of the run.
+        Boxes examined by the first bound's and the chain's branch and bounds (the
+        budget-exact bound's are in ``work``).
     work : int
         Work units spent (:mod:`nlpsec.backends.globalopt`).
     candidates : int

@@ -25,14 +25,23 @@ local backends as its primal search:
    chain's bound is at least the largest Lagrangian over all trajectories. Each slot's
    cells lie in a frame along the best design's motion. Its best chain seeds another
    Ipopt start.
+4. **Budget-exact bound** (:class:`nlpsec.relax.energy.EnergyRefinement`) where the
+   dual of (3a) is what stays open: power bins charged their lower ends and a knapsack
+   over the slots, the bins refined where the knapsack's best assignments go. It runs
+   before the chain (with up to ``ENERGY_SHARE`` of the work) when the Lagrangian at the
+   best design's trajectory lies above the exact allocation on it, and after the chain
+   with the work the chain leaves when the chain stops short of the work limit (it
+   finished, stalled, reached its cell budget, or a call lowered its bound by less than
+   ``CHAIN_PROGRESS`` of the gap).
 
 The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol), else
 ``max_iter`` with the best design and bound found (``time_limit`` when the clock ended
 the run); :class:`nlpsec.Certificate` says what was certified and what ended the run.
 
 Work, not time: the relaxation's effort is counted in work units that do not depend on
-the machine (a box bounded, or :data:`~nlpsec.relax.chain.refine.DP_WEIGHT` per cell per
-round of the chain's DP), and the local solves are counted (every start, every
+the machine (a box bounded, :data:`~nlpsec.relax.chain.refine.DP_WEIGHT` per cell per
+round of the chain's DP, or :data:`~nlpsec.relax.energy.DP_ENTRIES_PER_UNIT` entries of
+the budget-exact bound's knapsack), and the local solves are counted (every start, every
 refinement), so the same call on the same inputs returns the same design, bound and
 status on one machine whatever its load, in one or several processes. ``time_limit`` is
 only a cap: where it ends a run first, the status says so and the result depends on the
@@ -85,9 +94,10 @@ CHAIN_RESERVE = 0.05
 #: cells: a call starts with one and must leave room for splits and the next), each
 #: followed by an Ipopt start from its best path when that path is new.
 CHAIN_SLICE = 0.25
-#: A call of the chain (after its first) that lowers its bound by less than this share
-#: of the gap left ends it ("chain_done"): it is at the Lagrangian of its λ, which only
-#: the budget-exact bound can get below, and gets the work left.
+#: A full call of the chain (after its first, at least half of CHAIN_SLICE) that lowers
+#: its bound by less than this share of the gap left ends the chain, and the work left
+#: goes to the budget-exact bound (where the chain sits at its λ's Lagrangian, only that
+#: one can get below it).
 CHAIN_PROGRESS = 0.02
 #: The chain's cells get this share of ``tol`` as their branch-and-bound tolerance.
 CELL_TOL_SHARE = 0.25
@@ -143,7 +153,8 @@ class _Budget:
     """The run's work budget and its optional time cap.
 
     ``work_limit``: work units of the relaxation (the first bound's boxes, the chain's
-    boxes and DP cells); ``time_limit`` [s] or None: the cap, with the longest single
+    boxes and DP cells, the budget-exact bound's boxes and knapsack entries);
+    ``time_limit`` [s] or None: the cap, with the longest single
     Ipopt refinement so far (under a cap, a new one starts only if that still fits)."""
 
     def __init__(self, work_limit: int, time_limit: float | None) -> None:
@@ -196,7 +207,6 @@ class _Run:
     pool: CandidatePool
     bound: Bound
     ub: float
-    energy_work: int = 0    # work of the budget-exact refinement charged to the budget so far
 
     def closed(self) -> bool:   # a failed (infinite) bound never closes the gap
         tol, atol = self.opts["tol"], self.opts["atol"]
@@ -380,46 +390,43 @@ def _budget_dual_gap(run: _Run, feas_tol: float) -> float:
 def _energy(run: _Run, feas_tol: float, refinement: EnergyRefinement | None = None,
             share: float = ENERGY_SHARE) -> EnergyRefinement | None:
     """The budget-exact bound (:class:`nlpsec.relax.energy.EnergyRefinement`), refined
-    with up to ``share`` of the work limit while the gap is open (the run's bound becomes
-    the smaller). Without ``refinement`` it starts only when the budget's dual gap at the
-    best design's trajectory is above tol and at least half the run's gap (else the
-    trajectory's coupling is what is open, which this bound leaves as the first bound
-    does). Returns the refinement (to go on with later), or None when it did not run."""
+    with up to ``share`` of the work limit (its first bins included) while the gap is
+    open; the run's bound becomes the smaller. Without ``refinement`` it starts only when
+    the budget's dual gap at the best design's trajectory is above tol and at least half
+    the run's gap (else the trajectory's coupling is what is open, which this bound
+    leaves as the first bound does), and when its tables fit in
+    :data:`~nlpsec.relax.energy.MAX_TABLE_BYTES`. Returns the refinement (to go on with
+    later), or None when none ran."""
+    budget = run.budget
     if run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0:
         return refinement
+    if budget.work_left() <= 0 or budget.time_left() <= 0:
+        budget.timed_out |= budget.time_left() <= 0 < budget.work_left()
+        return refinement
+    left = min(budget.work_left(), int(share * budget.work_limit))
+    cap = None if budget.deadline is None else budget.deadline - budget.reserve()
     if refinement is None:
         dual_gap = _budget_dual_gap(run, feas_tol)
         if dual_gap <= run.opts["tol"] or dual_gap < 0.5 * (run.ub - run.pool.value) / run.ub:
             return None
-    if run.budget.work_left() <= 0 or run.budget.time_left() <= 0:
-        return refinement
-    if refinement is None:
-        refinement = _new_energy(run)
-        if refinement is None:
+        s = Slots.of(run.scenario, run.bound.options.feas_tol)
+        if first_table_bytes(s) > MAX_TABLE_BYTES:
+            log.info("global: the budget-exact bound's tables do not fit in %d bytes at N = %d",
+                     MAX_TABLE_BYTES, s.N)
             return None
+        refinement = EnergyRefinement(s, box_budget=left, deadline=cap)
+        budget.spent += refinement.work           # its first bins
+        left -= refinement.work
     w0 = refinement.work
-    run.budget.spent += w0 - run.energy_work     # its first bins, when new
-    left = min(run.budget.work_left(), int(share * run.budget.work_limit))
     inc = run.pool.value
     tol, atol = run.opts["tol"], run.opts["atol"]
-    state = refinement.refine(inc, target=max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9), work_limit=left)
-    run.budget.spent += refinement.work - w0
-    run.energy_work = refinement.work
+    state = refinement.refine(inc, target=max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9),
+                              work_limit=max(left, 0), useful_below=run.ub, deadline=cap)
+    budget.spent += refinement.work - w0
+    budget.timed_out |= state.reason == "time"
     log.info("global: budget-exact bound %.6f (%d bins, %s)", state.value, state.bins, state.reason)
     run.ub = min(run.ub, state.value)
     return refinement
-
-
-def _new_energy(run: _Run) -> EnergyRefinement | None:
-    """A fresh budget-exact refinement where the gap is still open, else None."""
-    if (run.closed() or not math.isfinite(run.ub) or run.pool.value <= 0 or run.budget.work_left() <= 0
-            or run.budget.time_left() <= 0):
-        return None
-    s = Slots.of(run.scenario, run.bound.options.feas_tol)
-    if first_table_bytes(s) > MAX_TABLE_BYTES:
-        log.info("global: the budget-exact bound's tables do not fit in %d bytes at N = %d", MAX_TABLE_BYTES, s.N)
-        return None
-    return EnergyRefinement(s, box_budget=run.budget.work_left())
 
 
 def _chain_lambda(run: _Run, q0: np.ndarray, feas_tol: float) -> float:
@@ -475,7 +482,7 @@ def _chain(run: _Run, workers, feas_tol: float):
             budget.timed_out |= budget.time_left() <= 0 < left
             break
         # in slices, so that the chain's best path seeds Ipopt while work is left
-        rounds = chain.rounds
+        rounds, work0 = chain.rounds, chain.work
         state = chain.refine(inc, target=target, useful_below=run.ub, horizon=left, max_cells=max_cells,
                              work_limit=min(left, max(int(CHAIN_SLICE * budget.work_limit),
                                                       6 * DP_WEIGHT * chain.cells.shape[0])),
@@ -495,7 +502,8 @@ def _chain(run: _Run, workers, feas_tol: float):
                 run.refine_path(q, lam, "chain path")
         if state.reason != "work" or chain.rounds == rounds:
             break   # the chain is done (or not even one round fits): the bound so far stands
-        if last is not None and last - state.value < CHAIN_PROGRESS * (state.value - max(pool.value, 0.0)):
+        full = chain.work - work0 >= 0.5 * CHAIN_SLICE * budget.work_limit
+        if last is not None and full and last - state.value < CHAIN_PROGRESS * (state.value - max(pool.value, 0.0)):
             state = dataclasses.replace(state, reason="stalled")
             break
         last = state.value
@@ -535,15 +543,16 @@ def solve(
         the run stops with status ``optimal`` once upper_bound - aesr <=
         max(tol * upper_bound, atol). ``work_limit`` (default :data:`WORK_LIMIT`) work
         units of the relaxation (module docstring): the first bound gets up to half of it
-        (``BOUND_SHARE``; a looser but valid bound when it is cut), the chain relaxation
-        the rest; every start of the multi-start, the SCA, the seeded starts and the NLP
+        (``BOUND_SHARE``; a looser but valid bound when it is cut), the budget-exact bound
+        up to ``ENERGY_SHARE`` before the chain where it runs, the chain relaxation the
+        rest, and the budget-exact bound what the chain leaves; every start of the multi-start, the SCA, the seeded starts and the NLP
         solves that choose the chain's λ always run; when the work is spent the status is
         ``max_iter``, the same on every machine. ``memory_limit`` [bytes] (default
         :data:`MEMORY_LIMIT`): the chain's cells at most (then too ``max_iter``).
         ``time_limit`` [s] (default None: no cap) caps the whole run: the first bound
         gets up to half of it, the multi-start takes no new start after ``SEARCH_SHARE``
         of it, an Ipopt refinement starts only if the longest one so far still fits, and
-        the chain stops at it; where the cap ends the run first, the status is
+        the chain and the budget-exact bound stop at it; where the cap ends the run first, the status is
         ``time_limit`` and the result depends on the machine's speed. ``chain``
         (default True) turns the chain relaxation on; ``sca`` (default True) adds the
         paper's Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal
@@ -582,9 +591,9 @@ def solve(
     energy = _energy(run, feas_tol)
     chain_lam, state = _chain(run, workers, feas_tol)
     if energy is not None or (state is not None and state.reason != "work"):
-        # the work the chain left (it stalled at its λ's Lagrangian, or finished) goes to
-        # the budget-exact bound: where the budget's dual is what is open, only it helps
-        energy = _energy(run, feas_tol, energy or _new_energy(run), share=1.0)
+        # the work the chain left (it stopped short of the work limit) goes to the
+        # budget-exact bound, where the budget's dual is what is open
+        energy = _energy(run, feas_tol, energy, share=1.0)
     value = energy.best_value if energy is not None else None
     return _result(run, nlp_sol, chain_lam, state, feas_tol, value if value is not None and math.isfinite(value) else None)
 

@@ -20,7 +20,7 @@ feas_tol). With w_n(k) >= max over S_n x bin k of [R]^+ (the branch and bound of
 
 a knapsack (:func:`nlpsec.knapsack.max_plus`). The slots stay independent (each q_n in
 its own S_n): this closes the budget's gap, not the trajectory's. Each transmitting slot
-may get up to Δ of energy for free, so K is raised until the bound stops improving.
+may get up to Δ of energy for free, which finer bins shrink.
 
 :class:`EnergyRefinement` is the same bound with bins of several widths, refined where
 the knapsack's best assignments go (branch and bound over the bins): a bin is split in
@@ -33,6 +33,7 @@ little free energy per slot, then cost only where the power of a good design can
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,9 +102,18 @@ SPLIT_FRACTION = 0.5
 #: ("stalled"): where the trajectory's coupling, not the budget, is what is open, the
 #: bins' splits lower nothing.
 STALL_ROUNDS = 4
-#: Work units of one knapsack entry per bin (a DP step is one vector operation over the
-#: budget's units per bin; a box bound costs about this many of its entries).
+#: A call stops ("stalled") when, at the rate of its last STALL_ROUNDS rounds, the bound
+#: would need more than this many rounds to get below the bound the caller already has.
+USEFUL_ROUNDS = 10
+#: Knapsack entries (one per budget unit, bin and pass) per work unit: a box bound costs
+#: about as much as this many entries of a vector operation.
 DP_ENTRIES_PER_UNIT = 1000
+#: Bins are pruned where their best assignment is below the target less this fraction
+#: of the gap between target and incumbent (as in the chain relaxation).
+PRUNE_MARGIN = 1e-3
+#: Boxes a new bin's branch and bound is expected to take, for the work check before a
+#: round (its real count is charged after).
+BOXES_PER_NEW_BIN = 50
 
 
 def first_table_bytes(s: Slots) -> int:
@@ -120,9 +130,11 @@ class EnergyState:
     bounds the AESR of every design that passes ``check_feasible`` at the relaxation's
     ``feas_tol``; ``bins`` alive, ``rounds``, ``work`` (boxes plus knapsack entries /
     :data:`DP_ENTRIES_PER_UNIT`, over all calls); ``power`` [W] (N,): the lower ends of
-    the bins of a best assignment (a hint for the primal); ``reason``: why the call
-    stopped ("target", "work", "no split", "stalled", "empty": no live bin reaches the
-    pruning threshold, and what earlier calls pruned at a higher target holds the bound)."""
+    the bins of a best assignment of the knapsack; ``reason``: why the call
+    stopped: "target", "work", "time", "no split", "stalled" (no progress, or none
+    towards the caller's bound), "not finite" (a bin's bound was not finite), "empty" (no
+    live bin reaches the pruning threshold: what earlier calls pruned at a higher target
+    holds the bound)."""
 
     value: float
     bins: int
@@ -154,9 +166,13 @@ class EnergyRefinement:
     box_budget : int, optional
         Boxes the first bins' branch and bound may examine (then their values are valid,
         looser); :meth:`refine` gives the new bins its own work limit.
+    deadline : float, optional
+        A ``time.perf_counter()`` value at which the first bins' branch and bound stops
+        (a cap: their values valid, looser, and dependent on the machine's speed).
     """
 
-    def __init__(self, s: Slots, *, rtol: float = 1e-4, atol: float = 1e-9, box_budget: int | None = None) -> None:
+    def __init__(self, s: Slots, *, rtol: float = 1e-4, atol: float = 1e-9, box_budget: int | None = None,
+                 deadline: float | None = None) -> None:
         self.s, self.rtol, self.atol = s, float(rtol), float(atol)
         self.grid = START_BINS * 4**LEVELS
         self.delta = s.p_max / self.grid
@@ -169,14 +185,14 @@ class EnergyRefinement:
         a = np.tile(np.arange(START_BINS, dtype=np.int64) * width, s.N)
         self.slot = np.repeat(np.arange(s.N), START_BINS)
         self.a, self.b = a, a + width
-        self.value = self._values(self.slot, self.a, self.b, np.full(a.size, np.inf), box_budget)
+        self.value = self._values(self.slot, self.a, self.b, np.full(a.size, np.inf), box_budget, deadline)
 
-    def _values(self, slot, a, b, parent, box_budget: int | None) -> np.ndarray:
+    def _values(self, slot, a, b, parent, box_budget: int | None, deadline: float | None = None) -> np.ndarray:
         """w >= max over S_n x bin of [R]^+ per bin (at most its parent's), >= 0."""
         lo = np.maximum(a * self.delta * (1.0 - 1e-9), 0.0)
         hi = np.where(b >= self.grid, self.s.p_max, np.minimum(b * self.delta * (1.0 + 1e-9), self.s.p_max))
         bb = branch_and_bound(self.s, 0.0, slot, rtol=self.rtol, atol=self.atol, max_boxes=4_000_000,
-                              max_rounds=400, g_prange=(lo, hi), box_budget=box_budget)
+                              max_rounds=400, g_prange=(lo, hi), box_budget=box_budget, deadline=deadline)
         self.work += bb.boxes
         up = np.where(np.isnan(bb.upper), np.inf, bb.upper)
         return np.minimum(np.maximum(up, 0.0), parent)
@@ -246,16 +262,25 @@ class EnergyRefinement:
         through[rest] = total
         return total, through, power
 
-    def refine(self, incumbent: float, *, target: float, work_limit: int) -> EnergyState:
-        """Prune and split until the bound is at most ``target`` [bits/channel use] or
-        this call has spent ``work_limit`` work units. Bins are pruned just below
-        ``target`` (above ``incumbent``, a feasible design's AESR), so the bound can still
-        reach it; a later call with a lower target cannot get below this one."""
+    def refine(self, incumbent: float, *, target: float, work_limit: int, useful_below: float | None = None,
+               deadline: float | None = None) -> EnergyState:
+        """Prune and split until the bound is at most ``target`` [bits/channel use], or
+        the next round would take this call past ``work_limit`` work units (a round's
+        knapsack and its new bins, estimated before it starts). Bins are pruned just
+        below ``target`` (above ``incumbent``, a feasible design's AESR), so the bound
+        can still reach it; a later call with a lower target cannot get below this one.
+
+        ``useful_below``: a bound already known; the call stops ("stalled") when, at the
+        rate of its last :data:`STALL_ROUNDS` rounds, this one would need more than
+        :data:`USEFUL_ROUNDS` more to get below it. ``deadline``: a
+        ``time.perf_counter()`` value at which the call stops ("time"; the new bins'
+        branch and bounds stop there too, their values valid, looser): a cap whose
+        result depends on the machine's speed."""
         w0 = self.work
         inc = max(incumbent, 0.0)
-        prune_at = inc + max(target - inc, 0.0) * (1.0 - 1e-3)
+        prune_at = inc + max(target - inc, 0.0) * (1.0 - PRUNE_MARGIN)
         thr = self._from_aesr(prune_at) if prune_at > 0 else -math.inf
-        reason, flat = "no split", 0
+        reason, flat, history = "no split", 0, []
         while True:
             total, through, power = self._knapsack(thr)
             self.rounds += 1
@@ -263,11 +288,18 @@ class EnergyRefinement:
             flat = 0 if value < self.best_value * (1.0 - 1e-9) else flat + 1
             if value < self.best_value:
                 self.best_value, self.best_power = value, power
+            history.append(self.best_value)
             if self.best_value <= target:
                 reason = "target"
                 break
-            if flat >= STALL_ROUNDS:
+            if flat >= STALL_ROUNDS or self._useless(history, useful_below):
                 reason = "stalled"
+                break
+            if deadline is not None and time.perf_counter() > deadline:
+                reason = "time"
+                break
+            if not math.isfinite(total):
+                reason = "not finite"      # a bin's bound was not finite: nothing to refine on
                 break
             dead = through <= thr
             if np.all(dead):
@@ -279,38 +311,55 @@ class EnergyRefinement:
                 self.pruned_max = max(self.pruned_max, float(np.max(through[dead])))
                 self._keep(~dead)
                 through = through[~dead]
-            if not math.isfinite(total):
-                break
-            width = self.b - self.a
-            lo = thr if math.isfinite(thr) else float(np.min(through))
-            cut = lo + SPLIT_FRACTION * (total - lo)
-            u, budget = self._units()
-            n_on = np.unique(self.slot[self.value > 0.0]).size
-            finer = 4 * budget + 1
-            floor = max(1, u // 4) if finer <= MAX_UNITS and 8 * finer * (n_on + 1) <= MAX_TABLE_BYTES else u
-            split = (through >= cut) & (width > 1) & (width // 4 >= floor) & (self.value > 0.0)
-            if not np.any(split):
+            split, finer = self._choose(through, thr, total)
+            if split is None:
                 reason = "no split"
                 break
-            if self.work - w0 + 4 * int(np.count_nonzero(split)) * 50 > work_limit:
+            # the new bins' branch and bounds and the next round's knapsack must fit
+            n_new = 4 * int(np.count_nonzero(split))
+            u, budget = self._units()
+            units = 4 * budget + 1 if finer else budget + 1
+            knapsack = (self.a.size + n_new - n_new // 4) * units * 2 // DP_ENTRIES_PER_UNIT
+            if self.work - w0 + n_new * BOXES_PER_NEW_BIN + knapsack > work_limit:
                 reason = "work"
                 break
-            self._split(split, max(work_limit - (self.work - w0), 1))
-            if self.work - w0 >= work_limit:
-                reason = "work"
-                break
+            self._split(split, max(work_limit - (self.work - w0) - knapsack, 1), deadline)
         return EnergyState(self.best_value, int(self.a.size), self.rounds, int(self.work), self.best_power, reason)
+
+    def _choose(self, through: np.ndarray, thr: float, total: float) -> tuple[np.ndarray | None, bool]:
+        """(the bins to split, whether a narrowest bin is among them), or (None, False)
+        when none is worth splitting or may be split (the knapsack's memory)."""
+        width = self.b - self.a
+        lo = thr if math.isfinite(thr) else float(np.min(through))
+        cut = lo + SPLIT_FRACTION * (total - lo)
+        u, budget = self._units()
+        n_on = np.unique(self.slot[self.value > 0.0]).size
+        finer = 4 * budget + 1
+        floor = max(1, u // 4) if finer <= MAX_UNITS and 8 * finer * (n_on + 1) <= MAX_TABLE_BYTES else u
+        split = (through >= cut) & (width > 1) & (width // 4 >= floor) & (self.value > 0.0)
+        if not np.any(split):
+            return None, False
+        return split, bool(np.any(width[split] == u))
+
+    @staticmethod
+    def _useless(history: list[float], useful_below: float | None) -> bool:
+        """Whether the bound, above ``useful_below``, would take more than USEFUL_ROUNDS
+        rounds to get below it at the rate of its last STALL_ROUNDS rounds."""
+        if useful_below is None or len(history) <= STALL_ROUNDS or not history[-1] > useful_below:
+            return False
+        rate = (history[-1 - STALL_ROUNDS] - history[-1]) / STALL_ROUNDS
+        return not math.isfinite(rate) or rate * USEFUL_ROUNDS < history[-1] - useful_below
 
     def _keep(self, keep: np.ndarray) -> None:
         self.slot, self.a, self.b, self.value = self.slot[keep], self.a[keep], self.b[keep], self.value[keep]
 
-    def _split(self, mask: np.ndarray, box_budget: int) -> None:
+    def _split(self, mask: np.ndarray, box_budget: int, deadline: float | None) -> None:
         sl, a, b, v = self.slot[mask], self.a[mask], self.b[mask], self.value[mask]
         w = (b - a) // 4
         ka = np.concatenate([a + j * w for j in range(4)])
         kb = np.concatenate([a + (j + 1) * w for j in range(4)])
         ks, kv = np.tile(sl, 4), np.tile(v, 4)
-        kv = self._values(ks, ka, kb, kv, box_budget)
+        kv = self._values(ks, ka, kb, kv, box_budget, deadline)
         self._keep(~mask)
         order = np.lexsort((np.concatenate([self.a, ka]), np.concatenate([self.slot, ks])))
         self.slot = np.concatenate([self.slot, ks])[order]

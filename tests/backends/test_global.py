@@ -30,7 +30,8 @@ def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajector
 def test_a_chain_that_stops_lowering_its_bound_hands_the_work_left_on(monkeypatch):
     # the chain's second call lowers its bound by far less than CHAIN_PROGRESS of the gap
     # (its values raised here to a plateau, still valid bounds): the run ends the chain
-    # there and gives the work left to the budget-exact bound
+    # there, with work left (the budget's dual is not what is open here, so the
+    # budget-exact bound does not take it)
     calls = []
     real = globalopt.ChainRelaxation.refine
 
@@ -45,8 +46,8 @@ def test_a_chain_that_stops_lowering_its_bound_hands_the_work_left_on(monkeypatc
     sol = solve(s, backend="global", work_limit=8_000_000, workers=1, starts=2)
     assert_valid_solution(sol)
     assert calls == ["work", "work"]
-    assert sol.status == "max_iter" and sol.certificate.energy_bound is not None
-    assert sol.upper_bound >= sol.aesr
+    assert sol.status == "max_iter" and sol.certificate.stopped_by == "chain_done"
+    assert sol.certificate.work < 8_000_000 and sol.certificate.energy_bound is None
 
 
 def test_the_same_call_gives_the_same_certificate_bit_for_bit():

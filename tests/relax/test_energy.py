@@ -68,6 +68,8 @@ def test_the_refined_energy_bound_certifies_the_weak_link_in_few_bins():
     a = EnergyRefinement(Slots.of(s))
     state = a.refine(design.aesr, target=design.aesr * (1 + 1e-4), work_limit=20_000_000)
     assert state.reason == "target" and design.aesr <= state.value <= design.aesr * (1 + 1e-4)
+    # fewer bins than the uniform grid that certifies it (640 per slot)
+    assert state.bins < 640 * s.N // 4
     # the same inputs, the same bound and work (nothing depends on the machine)
     b = EnergyRefinement(Slots.of(s))
     again = b.refine(design.aesr, target=design.aesr * (1 + 1e-4), work_limit=20_000_000)
@@ -95,7 +97,8 @@ def test_a_target_within_the_rounding_of_the_first_bound_prunes_no_design():
     best = aesr(s, q, P)
     first = EnergyRefinement(Slots.of(s)).refine(0.0, target=0.0, work_limit=0).value
     state = EnergyRefinement(Slots.of(s)).refine(best, target=first - 1e-12, work_limit=10**6)
-    assert state.value >= best and isinstance(state.work, int)
+    assert state.reason == "target" and best <= state.value <= first - 1e-12
+    assert isinstance(state.work, int)
 
 
 def test_the_first_tables_of_a_long_fine_flight_are_too_large_to_start():
@@ -121,8 +124,8 @@ def test_the_global_backend_closes_the_budget_gap_of_a_weak_link():
     assert sol.certificate.energy_bound == sol.upper_bound and sol.certified_gap <= 1e-3
 
 
-# a weak link of a slow UAV (5 m/s, 22 slots, a few of them transmitting): the uniform bins
-# left it at 0.32 % above the design, the refined ones certify it
+# a weak link of a slow UAV (5 m/s, 22 slots, a few of them transmitting): with bins of
+# P_max / 640 each transmitting slot's free energy keeps the bound 0.2 % above the design
 SLOW_WEAK = dict(T=44.0, dt=2.0, H=50.0, v_max=5.0, p_max_dbm=30.0, p_avg_dbm=24.1, xi0_db=50.0, L=400.0,
                  eps_bob=1.179e-06, eps_eve=0.1285, bob=(366.2, -143.1), eve=(389.5, -334.3),
                  q_start=(183.8, 154.6), q_end=(88.2, 257.4))
@@ -133,3 +136,21 @@ def test_the_global_backend_certifies_a_slow_weak_link_with_refined_bins():
     sol = solve(s, backend="global", workers=1)
     assert sol.status == "optimal" and sol.certified_gap <= 1e-3
     assert sol.certificate.energy_bound == sol.upper_bound < sol.certificate.first_bound
+
+
+def test_the_refinement_keeps_to_its_work_limit_and_deadline():
+    s = Scenario.paper(**TWELVE)
+    e = EnergyRefinement(Slots.of(s))
+    w0 = e.work
+    state = e.refine(0.0, target=0.0, work_limit=300_000)   # a target no bound reaches
+    assert state.reason in ("work", "no split", "stalled") and state.work - w0 <= 300_000
+    late = EnergyRefinement(Slots.of(s)).refine(0.0, target=0.0, work_limit=10**9, deadline=0.0)
+    assert late.reason == "time" and late.rounds == 1
+
+
+def test_the_global_backend_skips_the_budget_exact_bound_whose_tables_do_not_fit(monkeypatch):
+    from nlpsec.backends import globalopt
+
+    monkeypatch.setattr(globalopt, "MAX_TABLE_BYTES", 0)
+    sol = solve(Scenario.paper(**TWELVE), backend="global", starts=4, workers=1, work_limit=5_000_000)
+    assert sol.certificate.energy_bound is None and sol.upper_bound >= sol.aesr > 0
