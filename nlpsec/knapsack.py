@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["max_plus"]
+__all__ = ["add_slot", "max_plus"]
 
 
 def max_plus(values: np.ndarray, budget: int, keep: bool = False):
@@ -42,17 +42,9 @@ def max_plus(values: np.ndarray, budget: int, keep: bool = False):
         raise ValueError(f"budget must be >= 0, got {budget}")
     dp = np.zeros(budget + 1)          # dp[e]: best sum with total charge <= e
     picks = np.zeros((n, budget + 1), dtype=np.int32) if keep else None
+    charges = np.arange(min(k1 - 1, budget) + 1)
     for i in range(n):
-        new = dp + values[i, 0]
-        arg = np.zeros(budget + 1, dtype=np.int32) if keep else None
-        for k in range(1, min(k1 - 1, budget) + 1):
-            cand = dp[:-k] + values[i, k]
-            better = cand > new[k:]
-            if np.any(better):
-                new[k:] = np.where(better, cand, new[k:])
-                if keep:
-                    arg[k:][better] = k
-        dp = new
+        dp, arg = add_slot(dp, charges, values[i, charges], keep=keep)
         if keep:
             picks[i] = arg
     best = float(dp[-1])
@@ -64,3 +56,29 @@ def max_plus(values: np.ndarray, budget: int, keep: bool = False):
         choices[i] = picks[i, e]
         e -= choices[i]
     return best, choices
+
+
+def add_slot(table: np.ndarray, charges, values, keep: bool = False):
+    """One slot added to a knapsack table.
+
+    ``table[e]``: the best sum of the slots so far with total charge <= e (-inf where
+    none fits); the slot may take choice c at charge ``charges[c]`` (an integer >= 0)
+    for ``values[c]``. Returns ``(new, arg)``: new[e] = max over the choices with
+    charges[c] <= e of table[e - charges[c]] + values[c] (-inf where none fits), and,
+    with ``keep``, the charge of a best choice per e (else None); of equal sums, the
+    first choice is kept."""
+    size = table.size
+    new = np.full(size, -np.inf)
+    arg = np.zeros(size, dtype=np.int32) if keep else None
+    for c, v in zip(charges, values):
+        c = int(c)
+        if c >= size:
+            continue
+        cand = table[: size - c] + v
+        if keep:
+            better = cand > new[c:]
+            new[c:][better] = cand[better]
+            arg[c:][better] = c
+        else:
+            np.maximum(new[c:], cand, out=new[c:])
+    return new, arg

@@ -545,15 +545,16 @@ def solve(
         units of the relaxation (module docstring): the first bound gets up to half of it
         (``BOUND_SHARE``; a looser but valid bound when it is cut), the budget-exact bound
         up to ``ENERGY_SHARE`` before the chain where it runs, the chain relaxation the
-        rest, and the budget-exact bound what the chain leaves; every start of the multi-start, the SCA, the seeded starts and the NLP
-        solves that choose the chain's λ always run; when the work is spent the status is
+        rest, and the budget-exact bound what the chain leaves; every start of the
+        multi-start, the SCA, the seeded starts and the NLP solves that choose the
+        chain's λ always run; when the work is spent the status is
         ``max_iter``, the same on every machine. ``memory_limit`` [bytes] (default
         :data:`MEMORY_LIMIT`): the chain's cells at most (then too ``max_iter``).
         ``time_limit`` [s] (default None: no cap) caps the whole run: the first bound
         gets up to half of it, the multi-start takes no new start after ``SEARCH_SHARE``
         of it, an Ipopt refinement starts only if the longest one so far still fits, and
-        the chain and the budget-exact bound stop at it; where the cap ends the run first, the status is
-        ``time_limit`` and the result depends on the machine's speed. ``chain``
+        the chain and the budget-exact bound stop at it; where the cap ends the run
+        first, the status is ``time_limit`` and the result depends on the machine's speed. ``chain``
         (default True) turns the chain relaxation on; ``sca`` (default True) adds the
         paper's Algorithm 1 (backend ``"sca"``) and Ipopt from its design to the primal
         search; ``seeds`` (default 4): how many of the relaxation's best slots seed a
@@ -594,8 +595,8 @@ def solve(
         # the work the chain left (it stopped short of the work limit) goes to the
         # budget-exact bound, where the budget's dual is what is open
         energy = _energy(run, feas_tol, energy, share=1.0)
-    value = energy.best_value if energy is not None else None
-    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if value is not None and math.isfinite(value) else None)
+    value = energy.best_value if energy is not None else math.inf
+    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if math.isfinite(value) else None)
 
 
 def _stopped_by(run: _Run, state) -> str:

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..knapsack import max_plus
+from ..knapsack import add_slot, max_plus
 from .bnb import branch_and_bound
 from .slots import REL, Slots
 
@@ -58,6 +58,27 @@ class EnergyBound:
     closed: bool
 
 
+def _power_ranges(s: Slots, a: np.ndarray, b: np.ndarray, grid: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bins [a Δ, b Δ] [W] of a grid of ``grid`` units Δ = P_max' / grid, each widened by
+    1e-9 of itself on both sides (its ends are rounded products); the last ends at P_max'."""
+    delta = s.p_max / grid
+    lo = np.maximum(a * delta * (1.0 - 1e-9), 0.0)
+    hi = np.where(b >= grid, s.p_max, np.minimum(b * delta * (1.0 + 1e-9), s.p_max))
+    return lo, hi
+
+
+def _budget_units(s: Slots, width: float) -> int:
+    """The budget N P_bar' in units of ``width`` [W], rounded down after widening it
+    outward (every design's charges, lower bin ends, sum to at most this many units)."""
+    return int(math.floor(s.N * s.p_avg / width * (1.0 + 1e-8)))
+
+
+def _to_aesr(s: Slots, total: float) -> float:
+    """(1 - eps_b) total / N [bits/channel use], rounded outward (knapsack sum -> AESR)."""
+    v = (1.0 - s.scenario.eps_bob) * max(total, 0.0) / s.N
+    return v * (1.0 + 1e3 * REL) + 1e3 * REL
+
+
 def energy_bound(s: Slots, bins: int, *, rtol: float = 1e-4, atol: float = 1e-9,
                  max_boxes: int = 4_000_000, box_budget: int | None = None) -> EnergyBound:
     """The bound of the module docstring with K = ``bins`` power bins per slot.
@@ -68,11 +89,8 @@ def energy_bound(s: Slots, bins: int, *, rtol: float = 1e-4, atol: float = 1e-9,
     if isinstance(bins, bool) or not isinstance(bins, int) or bins < 1:
         raise ValueError(f"bins must be an integer >= 1, got {bins!r}")
     N = s.N
-    delta = s.p_max / bins
     k = np.tile(np.arange(bins), N)
-    # each bin widened by 1e-9 of itself on both sides (its ends are rounded products)
-    lo = np.maximum(k * delta * (1.0 - 1e-9), 0.0)
-    hi = np.where(k == bins - 1, s.p_max, np.minimum((k + 1) * delta * (1.0 + 1e-9), s.p_max))
+    lo, hi = _power_ranges(s, k, k + 1, bins)
     slot = np.repeat(np.arange(N), bins)
     bb = branch_and_bound(s, 0.0, slot, rtol=rtol, atol=atol, max_boxes=max_boxes, max_rounds=400,
                           box_budget=box_budget, g_prange=(lo, hi))
@@ -81,10 +99,9 @@ def energy_bound(s: Slots, bins: int, *, rtol: float = 1e-4, atol: float = 1e-9,
         return EnergyBound(math.inf, bins, bb.boxes, False)
     w = np.maximum(upper, 0.0)            # an empty set: its slot earns nothing there
     on = np.flatnonzero(w.max(axis=1) > 0.0)
-    budget = int(math.floor(N * s.p_avg / delta * (1.0 + 1e-9)))
+    budget = _budget_units(s, s.p_max / bins)
     total = 0.0 if on.size == 0 else max_plus(w[on], min(budget, on.size * (bins - 1)))
-    value = (1.0 - s.scenario.eps_bob) * total / N
-    return EnergyBound(value * (1.0 + 1e3 * REL) + 1e3 * REL, bins, bb.boxes, bb.closed)
+    return EnergyBound(_to_aesr(s, total), bins, bb.boxes, bb.closed)
 
 
 #: Bins of each slot at the start of :class:`EnergyRefinement`.
@@ -120,8 +137,7 @@ def first_table_bytes(s: Slots) -> int:
     """Memory [bytes] of :class:`EnergyRefinement`'s first knapsack tables at most (one
     float per budget unit and slot): where it exceeds :data:`MAX_TABLE_BYTES` (long
     flights at fine time steps), the refinement does not fit."""
-    budget = math.floor(s.N * s.p_avg / (s.p_max / START_BINS) * (1.0 + 1e-8))
-    return 8 * (budget + 1) * (s.N + 1)
+    return 8 * (_budget_units(s, s.p_max / START_BINS) + 1) * (s.N + 1)
 
 
 @dataclass(frozen=True)
@@ -129,8 +145,7 @@ class EnergyState:
     """What :meth:`EnergyRefinement.refine` established: ``value`` [bits/channel use]
     bounds the AESR of every design that passes ``check_feasible`` at the relaxation's
     ``feas_tol``; ``bins`` alive, ``rounds``, ``work`` (boxes plus knapsack entries /
-    :data:`DP_ENTRIES_PER_UNIT`, over all calls); ``power`` [W] (N,): the lower ends of
-    the bins of a best assignment of the knapsack; ``reason``: why the call
+    :data:`DP_ENTRIES_PER_UNIT`, over all calls); ``reason``: why the call
     stopped: "target", "work", "time", "no split", "stalled" (no progress, or none
     towards the caller's bound), "not finite" (a bin's bound was not finite), "empty" (no
     live bin reaches the pruning threshold: what earlier calls pruned at a higher target
@@ -140,7 +155,6 @@ class EnergyState:
     bins: int
     rounds: int
     work: int
-    power: np.ndarray | None
     reason: str
 
 
@@ -180,7 +194,6 @@ class EnergyRefinement:
         self.rounds = 0
         self.pruned_max = -math.inf      # largest assignment total through a pruned bin (sum units)
         self.best_value = math.inf
-        self.best_power: np.ndarray | None = None
         width = self.grid // START_BINS
         a = np.tile(np.arange(START_BINS, dtype=np.int64) * width, s.N)
         self.slot = np.repeat(np.arange(s.N), START_BINS)
@@ -189,8 +202,7 @@ class EnergyRefinement:
 
     def _values(self, slot, a, b, parent, box_budget: int | None, deadline: float | None = None) -> np.ndarray:
         """w >= max over S_n x bin of [R]^+ per bin (at most its parent's), >= 0."""
-        lo = np.maximum(a * self.delta * (1.0 - 1e-9), 0.0)
-        hi = np.where(b >= self.grid, self.s.p_max, np.minimum(b * self.delta * (1.0 + 1e-9), self.s.p_max))
+        lo, hi = _power_ranges(self.s, a, b, self.grid)
         bb = branch_and_bound(self.s, 0.0, slot, rtol=self.rtol, atol=self.atol, max_boxes=4_000_000,
                               max_rounds=400, g_prange=(lo, hi), box_budget=box_budget, deadline=deadline)
         self.work += bb.boxes
@@ -201,34 +213,29 @@ class EnergyRefinement:
         """(the grid units of one knapsack unit: the narrowest bin alive, the budget B in
         those units), B widened outward."""
         u = int(np.min(self.b - self.a))
-        budget = int(math.floor(self.s.N * self.s.p_avg / (u * self.delta) * (1.0 + 1e-8)))
-        return u, budget
-
-    def _to_aesr(self, total: float) -> float:
-        v = (1.0 - self.s.scenario.eps_bob) * max(total, 0.0) / self.s.N
-        return v * (1.0 + 1e3 * REL) + 1e3 * REL
+        return u, _budget_units(self.s, u * self.delta)
 
     def _from_aesr(self, value: float) -> float:
-        """The sum whose :meth:`_to_aesr` is at most ``value`` (its inverse, rounded down)."""
+        """The sum whose :func:`_to_aesr` is at most ``value`` (its inverse, rounded down)."""
         c = 1e3 * REL
         return (value - c) / (1.0 + c) * self.s.N / (1.0 - self.s.scenario.eps_bob) * (1.0 - 1e-12)
 
-    def _knapsack(self, thr: float):
-        """(total, per-bin best totals through it, a best assignment's bins) over the
-        slots with a positive bin; the others add 0 at charge 0. A bin's total is exact
-        where it is above ``thr`` (sum units), else an upper estimate of it."""
+    def _knapsack(self, thr: float) -> tuple[float, np.ndarray]:
+        """(total, per-bin best totals through it) over the slots with a positive bin;
+        the others add 0 at charge 0. A bin's total is exact where it is above ``thr``
+        (sum units), else an upper estimate of it."""
         u, budget = self._units()
         on = np.unique(self.slot[self.value > 0.0])
         if on.size == 0 or not np.all(np.isfinite(self.value)):
             total = 0.0 if on.size == 0 else math.inf
-            return total, np.full(self.value.size, total), None
+            return total, np.full(self.value.size, total)
         charge = (self.a // u).astype(np.int64)
         rows = [np.flatnonzero(self.slot == n) for n in on]
         # forward[i][e]: best total of the slots on[:i] with charge <= e (-inf: none fits)
         forward = np.empty((on.size + 1, budget + 1))
         forward[0] = 0.0
         for i, r in enumerate(rows):
-            forward[i + 1] = _step(forward[i], charge[r], self.value[r])
+            forward[i + 1] = add_slot(forward[i], charge[r], self.value[r])[0]
         backward = np.zeros(budget + 1)
         through = np.full(self.value.size, -np.inf)
         exact = 0
@@ -244,23 +251,13 @@ class EnergyRefinement:
             for k, c in zip(r[fits & (through[r] > thr)], t[fits & (through[r] > thr)]):
                 through[k] = self.value[k] + np.max(f[: c + 1] + backward[c::-1])
                 exact += c + 1
-            backward = _step(backward, charge[r], self.value[r])
+            backward = add_slot(backward, charge[r], self.value[r])[0]
         self.work += (self.value.size * (budget + 1) * 2 + exact) // DP_ENTRIES_PER_UNIT
         total = float(forward[-1][-1])
-        # a best assignment, slot by slot from the last
-        power = np.zeros(self.s.N)
-        e = budget
-        for i in range(on.size - 1, -1, -1):
-            r = rows[i]
-            ok = charge[r] <= e
-            cand = np.where(ok, forward[i][np.maximum(e - charge[r], 0)] + self.value[r], -np.inf)
-            j = int(np.argmax(cand))
-            power[on[i]] = self.a[r[j]] * self.delta
-            e -= int(charge[r[j]])
         # slots without a positive bin: through = total (they are never pruned or split)
         rest = ~np.isin(self.slot, on)
         through[rest] = total
-        return total, through, power
+        return total, through
 
     def refine(self, incumbent: float, *, target: float, work_limit: int, useful_below: float | None = None,
                deadline: float | None = None) -> EnergyState:
@@ -282,12 +279,11 @@ class EnergyRefinement:
         thr = self._from_aesr(prune_at) if prune_at > 0 else -math.inf
         reason, flat, history = "no split", 0, []
         while True:
-            total, through, power = self._knapsack(thr)
+            total, through = self._knapsack(thr)
             self.rounds += 1
-            value = self._to_aesr(max(total, self.pruned_max)) if math.isfinite(total) else math.inf
+            value = _to_aesr(self.s, max(total, self.pruned_max)) if math.isfinite(total) else math.inf
             flat = 0 if value < self.best_value * (1.0 - 1e-9) else flat + 1
-            if value < self.best_value:
-                self.best_value, self.best_power = value, power
+            self.best_value = min(self.best_value, value)
             history.append(self.best_value)
             if self.best_value <= target:
                 reason = "target"
@@ -324,7 +320,7 @@ class EnergyRefinement:
                 reason = "work"
                 break
             self._split(split, max(work_limit - (self.work - w0) - knapsack, 1), deadline)
-        return EnergyState(self.best_value, int(self.a.size), self.rounds, int(self.work), self.best_power, reason)
+        return EnergyState(self.best_value, int(self.a.size), self.rounds, int(self.work), reason)
 
     def _choose(self, through: np.ndarray, thr: float, total: float) -> tuple[np.ndarray | None, bool]:
         """(the bins to split, whether a narrowest bin is among them), or (None, False)
@@ -367,13 +363,3 @@ class EnergyRefinement:
         self.b = np.concatenate([self.b, kb])[order]
         self.value = np.concatenate([self.value, kv])[order]
 
-
-def _step(dp: np.ndarray, charge: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """One slot added to a knapsack table: new[e] = max over its bins c with charge[c]
-    <= e of dp[e - charge[c]] + value[c] (-inf where none fits)."""
-    new = np.full(dp.size, -np.inf)
-    for c, v in zip(charge, value):
-        c = int(c)
-        if c < dp.size:
-            np.maximum(new[c:], dp[: dp.size - c] + v, out=new[c:])
-    return new
