@@ -103,6 +103,12 @@ MIN_SIZE_FLOOR = 1e-4
 #: examines, ``DP_WEIGHT`` per cell per DP round (a DP visit of a cell costs about five
 #: box bounds). A run of the same work gives the same bound on every machine.
 DP_WEIGHT = 5
+#: Slots whose cells are all worth little leave the programme as idle slots (each adds its
+#: largest cell value as a constant) while those constants, beyond the first idle slots',
+#: stay within this share of the gap between the incumbent and the target: far from the
+#: turn, where no rate is positive but the branch and bound leaves each cell a value of
+#: about its absolute tolerance, a slot then costs no cells, and the chain no slack per move.
+IDLE_SHARE = 0.02
 #: Cells alive at most by default (memory: about :data:`BYTES_PER_CELL` each).
 MAX_CELLS = 1_000_000
 #: Memory a cell alive costs, generously [bytes]: its box, slot, value and chain values,
@@ -233,6 +239,8 @@ class ChainRelaxation:
         # skippable slots (module docstring): a chain may jump over them
         self.skip = np.zeros(N, dtype=bool)
         self._skip_zero_cells()
+        self.idle_extra = 0.0     # the constants of the slots made idle since (sum units)
+        self._idle_room = 0.0     # what those may add up to (IDLE_SHARE of the gap)
 
     # ---- pieces --------------------------------------------------------------
     def _values(self, slot: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> np.ndarray:
@@ -291,6 +299,33 @@ class ChainRelaxation:
             count = np.bincount(self.slot, minlength=N)
             self.active = self.active[~self.skip[self.active] | (count[self.active] > 0)]
 
+    def _idle_slots(self) -> None:
+        """Make idle the active slots of smallest largest cell value while their values add
+        up to at most ``_idle_room`` (:data:`IDLE_SHARE`): each leaves the programme and
+        adds its largest cell value (``IDLE_VALUE`` at least, if skippable) to every chain,
+        the same relaxation as for the first idle slots."""
+        room = self._idle_room - self.idle_extra
+        if room <= 0 or self.active.size == 0:
+            return
+        N = self.s.N
+        top = np.full(N, -np.inf)
+        np.maximum.at(top, self.slot, self.value)
+        top = np.where(self.skip, np.maximum(top, IDLE_VALUE), top)[self.active]
+        order = np.argsort(top, kind="stable")
+        take = order[np.cumsum(np.maximum(top[order], 0.0)) <= room]
+        take = take[np.isfinite(top[take])]
+        if take.size == 0:
+            return
+        slots = self.active[take]
+        self.idle_extra += float(np.sum(np.maximum(top[take], 0.0)))
+        self.idle_sum += float(np.sum(np.maximum(top[take], 0.0)))
+        gone = np.zeros(N, dtype=bool)
+        gone[slots] = True
+        self.skip[slots] = False
+        self.active = self.active[~gone[self.active]]
+        self._dp = None
+        self._drop(gone[self.slot])
+
     def _chains(self) -> ChainDP:
         """The DP over the cells (sorted by slot first, in place)."""
         self.work += DP_WEIGHT * self.cells.shape[0]
@@ -348,6 +383,12 @@ class ChainRelaxation:
         # in a run) leave the DP. Splits still share out the slack above the incumbent.
         prune_at = max(incumbent, 0.0) + max(target - max(incumbent, 0.0), 0.0) * (1.0 - PRUNE_MARGIN)
         thr_prune = max(thr, self._from_aesr(prune_at)) if prune_at > 0 else thr
+        goal = min(target, self.best_value)
+        if incumbent > 0 and math.isfinite(goal) and goal > incumbent:
+            # the gap in sum units (before the outward rounding, which _to_aesr adds)
+            gap = (goal - incumbent) / (1.0 - self.scenario.eps_bob) * self.s.N
+            self._idle_room = max(self._idle_room, IDLE_SHARE * gap)
+            self._idle_slots()
         dp_cost = DP_WEIGHT * self.cells.shape[0]
         if self.rounds and (0 if self._dp_stands() else dp_cost) + dp_cost > work_limit:
             # no room for a DP (unless the last one stands), splits and the next DP
@@ -510,6 +551,7 @@ class ChainRelaxation:
         self.value = np.concatenate([self.value, kval])
         self._drop(np.isneginf(self.value))   # certified empty
         self._skip_zero_cells()
+        self._idle_slots()
 
 
 def stalled(history: list[tuple[float, float]], goal: float, left: float) -> bool:
