@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import HIDDEN87, TURN67, assert_valid_solution, bound_of
+from conftest import HIDDEN87, TURN67, WEAK121, assert_valid_solution, bound_of
 
 from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
 from nlpsec.backends import globalopt
@@ -74,6 +74,18 @@ def test_paper_short_flight_is_certified_within_one_percent():
     assert_valid_solution(sol)
     assert sol.status == "optimal" and sol.certified_gap <= 1e-2
     assert sol.aesr >= 0.1729 and sol.certificate.chain_lam < 1.1
+
+
+@pytest.mark.slow
+def test_a_slow_weak_link_that_must_turn_is_certified():
+    # 121 slots at full speed, slots 47-85 transmitting: the chain's slots far from the
+    # turn, worth about 1e-7 each, leave its programme, and it certifies 0.1 % within the
+    # default work limit (it stopped at 1.06 % while they held half its cells)
+    s = Scenario.paper(**WEAK121)
+    sol = solve(s, backend="global")
+    assert_valid_solution(sol)
+    assert sol.status == "optimal" and sol.certified_gap <= 1e-3
+    assert sol.aesr >= 0.108465 and sol.certificate.work <= globalopt.WORK_LIMIT
 
 
 def test_global_certifies_the_paper_case(shared_bounds):

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import TINY50, TURN67, random_designs, scenarios
+from conftest import TINY50, TURN67, WEAK121, random_designs, scenarios
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -16,6 +16,7 @@ from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 from nlpsec.primal import project_path
 from nlpsec.relax import ChainRelaxation, design_lambda, lambda_ceiling
 from nlpsec.relax.chain import IDLE_VALUE, stalled
+from nlpsec.relax.chain import refine as chain_refine
 from nlpsec.relax.chain.cells import shrink_to_set
 from nlpsec.relax.chain.compat import max_compatible
 from nlpsec.relax.slots import REL, Slots
@@ -400,6 +401,69 @@ def test_chain_dp_with_jumps_matches_a_brute_force_chain(seed):
     (lo_through, lo_total), (hi_through, hi_total) = through_and_total(1.0), through_and_total(1.0 + 1e-3)
     assert lo_total - 1e-9 <= total <= hi_total + 1e-9
     assert np.all(lo_through - 1e-9 <= through) and np.all(through <= hi_through + 1e-9)
+
+
+@pytest.fixture(scope="module")
+def weak121():
+    s = Scenario.paper(**WEAK121)
+    sol = solve(s, backend="nlp", starts=4, workers=1)
+    lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s)))
+    return s, sol, lam
+
+
+def _chain_with_idle_slots(s, sol, lam, share):
+    """The chain on WEAK121 with IDLE_SHARE = ``share``, pruned at a target 0.3 % above the
+    NLP's design from an incumbent 1 % below it: (chain, state, the gap in sum units)."""
+    old = chain_refine.IDLE_SHARE
+    chain_refine.IDLE_SHARE = share
+    try:
+        c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)
+        inc, target = 0.99 * sol.aesr, 1.003 * sol.aesr
+        st_ = c.refine(inc, target=target, work_limit=3_000_000)
+    finally:
+        chain_refine.IDLE_SHARE = old
+    return c, st_, (target - inc) / (1 - s.eps_bob) * s.N
+
+
+def test_slots_made_idle_keep_every_trajectory_below_the_chain(weak121):
+    # the slots far from the turn, whose cells are worth about 1e-7 each, leave the
+    # programme (each adds its largest cell value); every feasible trajectory, the NLP's,
+    # perturbations of it and of the chain's best path, and random ones, stays below the
+    # bound, and the idle slots' constants stay within IDLE_SHARE of the gap
+
+    s, sol, lam = weak121
+    c, st_, gap = _chain_with_idle_slots(s, sol, lam, chain_refine.IDLE_SHARE)
+    idle = np.setdiff1d(np.arange(s.N), c.active)
+    assert idle.size > 40 and 0 < c.idle_extra <= chain_refine.IDLE_SHARE * gap
+    assert c.pruned > 0 and st_.value >= sol.aesr
+    rng = np.random.default_rng(3)
+    trajs = [sol.trajectory]
+    for base in (sol.trajectory, st_.path):
+        for scale in (0.3, 1.0, 3.0, 10.0):
+            q = project_path(s, base + rng.normal(0.0, scale, base.shape))
+            assert check_feasible(s, q, np.zeros(s.N)).ok
+            trajs.append(q)
+    trajs += [q for q, _ in random_designs(s, rng, 5)]
+    values = _lagrangian_values(s, lam, trajs)
+    assert values[0] >= 0.999 * sol.aesr          # the NLP's trajectory is near the bound
+    assert np.all(values <= st_.value)
+    # without idle slots beyond the first, those slots stay in the programme
+    c0, _, _ = _chain_with_idle_slots(s, sol, lam, 0.0)
+    assert c0.idle_extra == 0.0 and c0.active.size > c.active.size + 40
+
+
+@settings(max_examples=5)
+@given(scenario=scenarios(), seed=st.integers(0, 2**31))
+def test_chain_pruned_at_a_target_is_above_random_feasible_designs(scenario, seed):
+    # with an incumbent below the best design and a target above it, the chain prunes
+    # cells and makes slots idle within its share of the gap: the bound stays above
+    rng = np.random.default_rng(seed)
+    designs = list(random_designs(scenario, rng, 20))
+    best = max(aesr(scenario, q, p) for q, p in designs)
+    lam = float(rng.uniform(0.0, 2.0)) * scenario.xi0 / scenario.H**2
+    chain = ChainRelaxation(scenario, lam)
+    state = chain.refine(0.9 * best, target=1.2 * best, work_limit=400_000, max_cells=10_000)
+    assert state.value >= best
 
 
 @settings(max_examples=5)

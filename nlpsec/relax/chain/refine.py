@@ -22,7 +22,13 @@ the axis that adds more slack. Each round's value is a valid bound; the smallest
 Idle slots: a slot whose cells are all worth at most ``IDLE_VALUE`` (no positive rate
 anywhere in its set, as for most slots of a short flight) leaves the programme: its
 largest cell value is added as a constant, and its neighbours become compatible across
-it (a relaxation: the idle slots' own sets are dropped).
+it (a relaxation: the idle slots' own sets are dropped). Any slot may leave that way,
+at the price of its largest value, so round by round the slots of smallest largest
+value leave too while their constants stay within ``IDLE_SHARE`` of the gap between
+the incumbent and the target: far from the turn, where no rate is positive but each
+cell's branch and bound leaves it a value of about its absolute tolerance, a slot then
+costs no cells, and the chain gains no slack on the moves across it (k moves become
+one of k v_max dt, whose slack is one cell's, not k).
 
 Skippable slots: where the positive rate is confined to a small region, most cells of
 the slots near it are zero cells (worth at most ``IDLE_VALUE``) whose best chains equal
