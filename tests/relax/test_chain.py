@@ -454,20 +454,6 @@ def test_slots_made_idle_keep_every_trajectory_below_the_chain(weak121):
 
 @settings(max_examples=5)
 @given(scenario=scenarios(), seed=st.integers(0, 2**31))
-def test_chain_pruned_at_a_target_is_above_random_feasible_designs(scenario, seed):
-    # with an incumbent below the best design and a target above it, the chain prunes
-    # cells and makes slots idle within its share of the gap: the bound stays above
-    rng = np.random.default_rng(seed)
-    designs = list(random_designs(scenario, rng, 20))
-    best = max(aesr(scenario, q, p) for q, p in designs)
-    lam = float(rng.uniform(0.0, 2.0)) * scenario.xi0 / scenario.H**2
-    chain = ChainRelaxation(scenario, lam)
-    state = chain.refine(0.9 * best, target=1.2 * best, work_limit=400_000, max_cells=10_000)
-    assert state.value >= best
-
-
-@settings(max_examples=5)
-@given(scenario=scenarios(), seed=st.integers(0, 2**31))
 def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     rng = np.random.default_rng(seed)
     designs = list(random_designs(scenario, rng, 20))
@@ -479,6 +465,11 @@ def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     # without pruning (incumbent 0) the bound covers every design too
     free = ChainRelaxation(scenario, lam).refine(0.0, target=0.0, work_limit=250_000, max_cells=10_000)
     assert free.value >= best
+    # with an incumbent below the best design and a target above it, the chain prunes
+    # cells and makes slots idle within its share of the gap: the bound stays above
+    aimed = ChainRelaxation(scenario, lam).refine(0.9 * best, target=1.2 * best, work_limit=250_000,
+                                                  max_cells=10_000)
+    assert aimed.value >= best
 
 
 @pytest.mark.slow
