@@ -49,7 +49,8 @@ class BnBResult:
 def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
                      max_boxes: int, max_rounds: int, g_pivot=None, splits_q: int = SPLITS_Q,
                      deadline: float | None = None, max_per_group: int | None = None,
-                     split_by_first: bool = False, box_budget: int | None = None, g_prange=None) -> BnBResult:
+                     split_by_first: bool = False, box_budget: int | None = None, g_prange=None,
+                     power_only: bool = False) -> BnBResult:
     """Certified bounds on max over q ∈ S_n, 0 <= P <= P_max of [R(q, P)]^+ - λP for
     each group g: slot n = ``g_slot[g]``; with ``g_pivot`` = (bx0, bx1, by0, by1, rho)
     arrays, group g also requires q within rho[g] of the box [bx0, bx1] x [by0, by1]; with
@@ -66,7 +67,7 @@ def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
     spend the others' share (a chain cell shrunk to a sliver where no feasible point is
     found could cost without end). ``split_by_first``: boxes are bisected by the
     first-order bound alone (:func:`nlpsec.relax.boxes.bisect`), for small boxes such as
-    the chain's cells.
+    the chain's cells; ``power_only``: in P alone.
     """
     boxes = initial_boxes(s, g_slot, g_pivot, splits_q, g_prange)
     n_groups = g_slot.size
@@ -121,7 +122,8 @@ def branch_and_bound(s: Slots, lam: float, g_slot, *, rtol: float, atol: float,
             np.maximum.at(upper, boxes.group, ub)
             boxes = boxes[:0]
             break
-        boxes = bisect(s, lam, g_slot[boxes.group], boxes, bound=box_bound_first if split_by_first else box_bound)
+        boxes = bisect(s, lam, g_slot[boxes.group], boxes, bound=box_bound_first if split_by_first else box_bound,
+                       power_only=power_only)
     else:
         if len(boxes):
             closed = False

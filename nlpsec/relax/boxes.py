@@ -142,7 +142,7 @@ def initial_boxes(s: Slots, g_slot, g_pivot=None, splits_q: int = SPLITS_Q, g_pr
     return Boxes(grp, x0, x1, y0, y1, p0, p1)
 
 
-def bisect(s: Slots, lam: float, slot, boxes: Boxes, bound=box_bound) -> Boxes:
+def bisect(s: Slots, lam: float, slot, boxes: Boxes, bound=box_bound, power_only: bool = False) -> Boxes:
     """Each box bisected along the variable that loosens its bound most: P when the
     bound with only P's width left exceeds the one with only q's, else q's wider axis
     (``slot``: each box's slot). Returns the children, first halves then second halves,
@@ -153,9 +153,14 @@ def bisect(s: Slots, lam: float, slot, boxes: Boxes, bound=box_bound) -> Boxes:
     variable, and such boxes then take many times the splits.
 
     ``bound``: the bound that decides instead (any choice keeps every bound valid). The
-    chain's small cells use the first-order one, which costs about a third of the two."""
+    chain's small cells use the first-order one, which costs about a third of the two.
+    ``power_only``: every box is bisected in P (for chain cells whose extent in q the
+    chain refines itself, where the bounds' looseness is in P)."""
     x0, x1, y0, y1, p0, p1 = boxes.extent
     xm, ym, pm = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (p0 + p1)
+    if power_only:
+        return Boxes(np.r_[boxes.group, boxes.group], np.r_[x0, x0], np.r_[x1, x1], np.r_[y0, y0], np.r_[y1, y1],
+                     np.r_[p0, pm], np.r_[pm, p1])
     both = bound(s, lam, np.r_[xm, x0], np.r_[xm, x1], np.r_[ym, y0], np.r_[ym, y1],
                  np.r_[p0, pm], np.r_[p1, pm], np.r_[slot, slot])
     u_p, u_q = both[:np.size(x0)], both[np.size(x0):]

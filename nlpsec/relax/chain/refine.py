@@ -56,6 +56,7 @@ import numpy as np
 from ...model import FEAS_TOL
 from ...scenario import Scenario
 from ..bnb import branch_and_bound
+from ..kernels import box_bound_first, box_bound_second
 from ..slots import REL, Slots
 from ..threads import side_by_side
 from .cells import Frames, initial_cells, shrink_to_set
@@ -86,6 +87,17 @@ SPLIT_RATIO = 2.0
 #: cell shrunk to a sliver where no feasible point is found would cost without end).
 #: Small: the chain's own splits refine a cell where its value matters.
 BOXES_PER_CELL: int | None = 20
+#: Where the first-order box bound, exact in the power, loses at least this many times
+#: what the second-order one loses over a small box at the guiding trajectory's points (a
+#: tenth of a move wide, at each slot's best power; the median over the slots that
+#: transmit), the rate is a small difference of two large terms (high SNR, Bob and Eve
+#: close together and far away): the second-order bound is then nearly exact in q and
+#: second order in the power's width, so the cells' branch and bounds bisect the power
+#: alone, with up to ``POWER_SPLIT_BOXES`` boxes each (the chain's own splits refine q).
+#: Elsewhere the power is not what the cells' values lose, and the boxes go where the
+#: bounds say. The regime is the scenario's (its SNR and geometry), hence one median.
+POWER_SPLIT_RATIO = 4.0
+POWER_SPLIT_BOXES = 160
 #: Cells are pruned where their best chain is below the target less this fraction of the
 #: gap between target and incumbent (so that the pruned cells never hold the bound above
 #: the target through the outward rounding of the chain sums).
@@ -206,6 +218,7 @@ class ChainRelaxation:
         self.threads = threads
         self.s = Slots.of(scenario, feas_tol)
         self.frames = Frames.of(self.s, along)
+        self.power_first = self._power_first(along)   # slots whose cells bisect P alone
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
         self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.atol_now = cell_atol     # and its absolute part [bits/channel use]
@@ -256,12 +269,19 @@ class ChainRelaxation:
         s = self.frames.local
 
         def value(k):
+            first = self.power_first[slot[k]]
+            return part(k[~first], False) + part(k[first], True)
+
+        def part(k, power):
+            if k.size == 0:
+                return 0
             sl, c = slot[k], cells[k]
             piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
             bb = branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
-                                  deadline=self.deadline, max_per_group=BOXES_PER_CELL,
-                                  split_by_first=True)
+                                  deadline=self.deadline,
+                                  max_per_group=POWER_SPLIT_BOXES if power and BOXES_PER_CELL else BOXES_PER_CELL,
+                                  split_by_first=True, power_only=power)
             v = bb.upper + self.frames.margin
             out[k] = np.where(np.isnan(v), np.inf, v)
             return bb.boxes
@@ -276,6 +296,35 @@ class ChainRelaxation:
         boxes = sum(side_by_side(threaded, lambda: run(one), lambda: run(two)))
         self.boxes += boxes
         self.work += boxes
+        return out
+
+    def _power_first(self, along) -> np.ndarray:
+        """Per slot: whether its cells' branch and bounds bisect the power alone
+        (:data:`POWER_SPLIT_RATIO`), judged at the points of ``along`` ((N, 2) [m]) and
+        the power that earns most there at λ (of 201): every slot or none; none without
+        ``along``. Any choice gives valid values; this one decides only where their
+        boxes go."""
+        s, N = self.s, self.s.N
+        out = np.zeros(N, dtype=bool)
+        if along is None:
+            return out
+        q = np.asarray(along, dtype=float).reshape(N, 2)
+        slots = np.arange(N)
+        grid = np.linspace(0.0, s.p_max, 201)
+        with np.errstate(all="ignore"):
+            vals = np.stack([s.rate(q[:, 0], q[:, 1], np.full(N, p), slots) - self.lam * p for p in grid])
+            vals = np.nan_to_num(vals, nan=-np.inf)
+            best = np.argmax(vals, axis=0)
+            g, P = vals[best, slots], grid[best]
+            h, dp = 0.05 * s.step_relaxed, 1e-4 * s.p_max
+            box = (q[:, 0] - h, q[:, 0] + h, q[:, 1] - h, q[:, 1] + h,
+                   np.maximum(P - dp, 0.0), np.minimum(P + dp, s.p_max), slots)
+            first = box_bound_first(s, self.lam, *box) - g
+            second = box_bound_second(s, self.lam, *box) - g
+            on = (P > 0) & (g > 0) & np.isfinite(first) & np.isfinite(second)
+            if np.any(on):
+                ratio = first[on] / np.maximum(second[on], 1e-300)
+                out[:] = float(np.median(ratio)) >= POWER_SPLIT_RATIO
         return out
 
     def _threaded(self, cells: int) -> bool:
