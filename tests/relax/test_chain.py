@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import TINY50, TURN67, WEAK121, random_designs, scenarios
+from conftest import CLOSE58, TINY50, TURN67, WEAK121, random_designs, scenarios
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -452,6 +452,33 @@ def test_slots_made_idle_keep_every_trajectory_below_the_chain(weak121):
     assert c0.idle_extra == 0.0 and c0.active.size > c.active.size + 40
 
 
+def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(weak121):
+    # Bob and Eve close together and far from the route, xi0 70 dB: the first-order box
+    # bound loses many times what the second-order one does, so every slot's cells bisect
+    # the power alone; not on the slow weak link (xi0 50 dB), nor without a trajectory
+    # to judge at. The bound covers the NLP's design and trajectories around it
+
+    s = Scenario.paper(**CLOSE58)
+    sol = solve(s, backend="nlp", starts=2, workers=1)
+    lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s)))
+    c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)
+    assert c.power_first.all() and not ChainRelaxation(s, lam).power_first.any()
+    s121, sol121, lam121 = weak121
+    assert not ChainRelaxation(s121, lam121, along=sol121.trajectory).power_first.any()
+    st_ = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=3_000_000)
+    assert st_.value >= sol.aesr and c.pruned > 0
+    rng = np.random.default_rng(8)
+    trajs = [sol.trajectory]
+    for base in (sol.trajectory, st_.path):
+        for scale in (0.1, 1.0, 5.0):
+            q = project_path(s, base + rng.normal(0.0, scale, base.shape))
+            assert check_feasible(s, q, np.zeros(s.N)).ok
+            trajs.append(q)
+    values = _lagrangian_values(s, lam, trajs)
+    assert values[0] >= 0.999 * sol.aesr
+    assert np.all(values <= st_.value)
+
+
 @settings(max_examples=5)
 @given(scenario=scenarios(), seed=st.integers(0, 2**31))
 def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
@@ -467,8 +494,9 @@ def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     assert free.value >= best
     # with an incumbent below the best design and a target above it, the chain prunes
     # cells and makes slots idle within its share of the gap: the bound stays above
-    aimed = ChainRelaxation(scenario, lam).refine(0.9 * best, target=1.2 * best, work_limit=250_000,
-                                                  max_cells=10_000)
+    # (cells in frames along a design, their power bisected alone where its SNR asks)
+    aimed = ChainRelaxation(scenario, lam, along=designs[0][0]).refine(0.9 * best, target=1.2 * best,
+                                                                       work_limit=250_000, max_cells=10_000)
     assert aimed.value >= best
 
 

@@ -40,6 +40,14 @@ point in slot j lies in a dropped zero cell is then covered by the chain of its 
 points (it earns at most ``IDLE_VALUE`` there, and its points in slots n and m are at
 most (m - n) v_max dt apart).
 
+Cell values: each new cell's branch and bound keeps at most ``BOXES_PER_CELL`` boxes
+open and bisects where the first-order bound says (the chain's own splits refine the
+cells where their values matter). At high SNR with Bob and Eve close together and far
+from the route, that bound loses in q far more than a cell's own variation, and the
+second-order one loses only in the power's width: there (``POWER_SPLIT_RATIO``, judged
+once at the guiding trajectory) the cells bisect the power alone, with up to
+``POWER_SPLIT_BOXES`` boxes. Any bisection gives valid values.
+
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
 """
