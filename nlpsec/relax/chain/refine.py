@@ -104,7 +104,7 @@ BOXES_PER_CELL: int | None = 20
 #: alone, with up to ``POWER_SPLIT_BOXES`` boxes each (the chain's own splits refine q).
 #: Elsewhere the power is not what the cells' values lose, and the boxes go where the
 #: bounds say. The regime is the scenario's (its SNR and geometry), hence one median.
-POWER_SPLIT_RATIO = 4.0
+POWER_SPLIT_RATIO = 8.0
 POWER_SPLIT_BOXES = 160
 #: Cells are pruned where their best chain is below the target less this fraction of the
 #: gap between target and incumbent (so that the pruned cells never hold the bound above
