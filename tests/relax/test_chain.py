@@ -462,9 +462,9 @@ def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(wea
     sol = solve(s, backend="nlp", starts=2, workers=1)
     lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s)))
     c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)
-    assert c.power_first.all() and not ChainRelaxation(s, lam).power_first.any()
+    assert c.power_first is True and ChainRelaxation(s, lam).power_first is False
     s121, sol121, lam121 = weak121
-    assert not ChainRelaxation(s121, lam121, along=sol121.trajectory).power_first.any()
+    assert ChainRelaxation(s121, lam121, along=sol121.trajectory).power_first is False
     st_ = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=3_000_000)
     assert st_.value >= sol.aesr and c.pruned > 0
     rng = np.random.default_rng(8)

@@ -65,6 +65,7 @@ from ...model import FEAS_TOL
 from ...scenario import Scenario
 from ..bnb import branch_and_bound
 from ..kernels import box_bound_first, box_bound_second
+from ..lagrangian import rate_grid
 from ..slots import REL, Slots
 from ..threads import side_by_side
 from .cells import Frames, initial_cells, shrink_to_set
@@ -226,7 +227,7 @@ class ChainRelaxation:
         self.threads = threads
         self.s = Slots.of(scenario, feas_tol)
         self.frames = Frames.of(self.s, along)
-        self.power_first = self._power_first(along)   # slots whose cells bisect P alone
+        self.power_first = self._power_first(along)   # whether the cells bisect P alone
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
         self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.atol_now = cell_atol     # and its absolute part [bits/channel use]
@@ -276,13 +277,9 @@ class ChainRelaxation:
         out = np.empty(slot.size)
         s = self.frames.local
 
-        def value(k):
-            first = self.power_first[slot[k]]
-            return part(k[~first], False) + part(k[first], True)
+        power = self.power_first
 
-        def part(k, power):
-            if k.size == 0:
-                return 0
+        def value(k):
             sl, c = slot[k], cells[k]
             piv = (c[:, 0], c[:, 1], c[:, 2], c[:, 3], np.zeros(sl.size))
             bb = branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
@@ -306,34 +303,31 @@ class ChainRelaxation:
         self.work += boxes
         return out
 
-    def _power_first(self, along) -> np.ndarray:
-        """Per slot: whether its cells' branch and bounds bisect the power alone
+    def _power_first(self, along) -> bool:
+        """Whether the cells' branch and bounds bisect the power alone
         (:data:`POWER_SPLIT_RATIO`), judged at the points of ``along`` ((N, 2) [m]) and
-        the power that earns most there at λ (of 201): every slot or none; none without
-        ``along``. Any choice gives valid values; this one decides only where their
-        boxes go."""
+        the power that earns most there at λ (of 201, :func:`nlpsec.relax.rate_grid`);
+        False without ``along``. Any choice gives valid values; this one decides only
+        where their boxes go."""
         s, N = self.s, self.s.N
-        out = np.zeros(N, dtype=bool)
         if along is None:
-            return out
+            return False
         q = np.asarray(along, dtype=float).reshape(N, 2)
         slots = np.arange(N)
-        grid = np.linspace(0.0, s.p_max, 201)
+        grid, R = rate_grid(self.scenario, q, 201)
         with np.errstate(all="ignore"):
-            vals = np.stack([s.rate(q[:, 0], q[:, 1], np.full(N, p), slots) - self.lam * p for p in grid])
-            vals = np.nan_to_num(vals, nan=-np.inf)
-            best = np.argmax(vals, axis=0)
-            g, P = vals[best, slots], grid[best]
+            vals = R - self.lam * grid[None, :]
+            best = np.argmax(vals, axis=1)
+            g, P = vals[slots, best], grid[best]
             h, dp = 0.05 * s.step_relaxed, 1e-4 * s.p_max
             box = (q[:, 0] - h, q[:, 0] + h, q[:, 1] - h, q[:, 1] + h,
                    np.maximum(P - dp, 0.0), np.minimum(P + dp, s.p_max), slots)
             first = box_bound_first(s, self.lam, *box) - g
             second = box_bound_second(s, self.lam, *box) - g
             on = (P > 0) & (g > 0) & np.isfinite(first) & np.isfinite(second)
-            if np.any(on):
-                ratio = first[on] / np.maximum(second[on], 1e-300)
-                out[:] = float(np.median(ratio)) >= POWER_SPLIT_RATIO
-        return out
+            if not np.any(on):
+                return False
+            return bool(np.median(first[on] / np.maximum(second[on], 1e-300)) >= POWER_SPLIT_RATIO)
 
     def _threaded(self, cells: int) -> bool:
         """Whether work on this many cells runs in two threads."""
@@ -380,8 +374,9 @@ class ChainRelaxation:
         if take.size == 0:
             return
         slots = self.active[take]
-        self.idle_extra += float(np.sum(np.maximum(top[take], 0.0)))
-        self.idle_sum += float(np.sum(np.maximum(top[take], 0.0)))
+        added = float(np.sum(np.maximum(top[take], 0.0)))
+        self.idle_extra += added
+        self.idle_sum += added
         gone = np.zeros(N, dtype=bool)
         gone[slots] = True
         self.skip[slots] = False
