@@ -46,7 +46,8 @@ cells where their values matter). At high SNR with Bob and Eve close together an
 from the route, that bound loses in q far more than a cell's own variation, and the
 second-order one loses only in the power's width: there (``POWER_SPLIT_RATIO``, judged
 once at the guiding trajectory) the cells bisect the power alone, with up to
-``POWER_SPLIT_BOXES`` boxes. Any bisection gives valid values.
+``POWER_SPLIT_BOXES`` boxes, or ``STRONG_POWER_BOXES`` where the power's width is nearly
+all they lose (``STRONG_POWER_RATIO``). Any bisection gives valid values.
 
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
@@ -105,8 +106,13 @@ BOXES_PER_CELL: int | None = 20
 #: alone, with up to ``POWER_SPLIT_BOXES`` boxes each (the chain's own splits refine q).
 #: Elsewhere the power is not what the cells' values lose, and the boxes go where the
 #: bounds say. The regime is the scenario's (its SNR and geometry), hence one median.
-POWER_SPLIT_RATIO = 8.0
-POWER_SPLIT_BOXES = 160
+POWER_SPLIT_RATIO = 4.0
+POWER_SPLIT_BOXES = 60
+#: From this ratio on, the power's width is nearly all the cells' values lose, and a
+#: cell's bisection needs more boxes to get there (``STRONG_POWER_BOXES``); below it, the
+#: chain gets further with cheaper cells and more of them.
+STRONG_POWER_RATIO = 8.0
+STRONG_POWER_BOXES = 160
 #: Cells are pruned where their best chain is below the target less this fraction of the
 #: gap between target and incumbent (so that the pruned cells never hold the bound above
 #: the target through the outward rounding of the chain sums).
@@ -227,7 +233,10 @@ class ChainRelaxation:
         self.threads = threads
         self.s = Slots.of(scenario, feas_tol)
         self.frames = Frames.of(self.s, along)
-        self.power_first = self._power_first(along)   # whether the cells bisect P alone
+        # whether the cells bisect P alone, and with how many boxes each at most
+        ratio = self._power_ratio(along)
+        self.power_first = ratio >= POWER_SPLIT_RATIO
+        self.power_boxes = STRONG_POWER_BOXES if ratio >= STRONG_POWER_RATIO else POWER_SPLIT_BOXES
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
         self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.atol_now = cell_atol     # and its absolute part [bits/channel use]
@@ -285,7 +294,7 @@ class ChainRelaxation:
             bb = branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
                                   deadline=self.deadline,
-                                  max_per_group=POWER_SPLIT_BOXES if power and BOXES_PER_CELL else BOXES_PER_CELL,
+                                  max_per_group=self.power_boxes if power and BOXES_PER_CELL else BOXES_PER_CELL,
                                   split_by_first=True, power_only=power)
             v = bb.upper + self.frames.margin
             out[k] = np.where(np.isnan(v), np.inf, v)
@@ -303,15 +312,15 @@ class ChainRelaxation:
         self.work += boxes
         return out
 
-    def _power_first(self, along) -> bool:
-        """Whether the cells' branch and bounds bisect the power alone
-        (:data:`POWER_SPLIT_RATIO`), judged at the points of ``along`` ((N, 2) [m]) and
-        the power that earns most there at λ (of 201, :func:`nlpsec.relax.rate_grid`);
-        False without ``along``. Any choice gives valid values; this one decides only
-        where their boxes go."""
+    def _power_ratio(self, along) -> float:
+        """The median over the transmitting slots of what the first-order box bound loses
+        against the second-order one (:data:`POWER_SPLIT_RATIO`), at the points of
+        ``along`` ((N, 2) [m]) and the power that earns most there at λ (of 201,
+        :func:`nlpsec.relax.rate_grid`); 0 without ``along`` or where no slot transmits.
+        Any choice it makes gives valid values; it decides only where their boxes go."""
         s, N = self.s, self.s.N
         if along is None:
-            return False
+            return 0.0
         q = np.asarray(along, dtype=float).reshape(N, 2)
         slots = np.arange(N)
         grid, R = rate_grid(self.scenario, q, 201)
@@ -326,8 +335,8 @@ class ChainRelaxation:
             second = box_bound_second(s, self.lam, *box) - g
             on = (P > 0) & (g > 0) & np.isfinite(first) & np.isfinite(second)
             if not np.any(on):
-                return False
-            return bool(np.median(first[on] / np.maximum(second[on], 1e-300)) >= POWER_SPLIT_RATIO)
+                return 0.0
+            return float(np.median(first[on] / np.maximum(second[on], 1e-300)))
 
     def _threaded(self, cells: int) -> bool:
         """Whether work on this many cells runs in two threads."""
