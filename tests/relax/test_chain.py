@@ -19,8 +19,7 @@ from nlpsec.relax.chain import IDLE_VALUE, stalled
 from nlpsec.relax.chain import refine as chain_refine
 from nlpsec.relax.chain.cells import shrink_to_set
 from nlpsec.relax.chain.compat import max_compatible
-from nlpsec.relax.chain.refine import (POWER_SPLIT_BOXES, POWER_SPLIT_RATIO, STRONG_POWER_BOXES,
-                                      STRONG_POWER_RATIO)
+from nlpsec.relax.chain.refine import MIXED_SPLIT_RATIO, POWER_SPLIT_RATIO
 from nlpsec.relax.slots import REL, Slots
 
 
@@ -464,18 +463,22 @@ def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(wea
     sol = solve(s, backend="nlp", starts=2, workers=1)
     lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s)))
     c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)
-    assert c.power_first is True and ChainRelaxation(s, lam).power_first is False
-    assert c.power_boxes == STRONG_POWER_BOXES
+    assert c.cell_split == "power" and ChainRelaxation(s, lam).cell_split == "first"
     s121, sol121, lam121 = weak121
-    assert ChainRelaxation(s121, lam121, along=sol121.trajectory).power_first is False
-    # the paper's T = 40 s: the power limits less (a median ratio between the two
-    # thresholds), so the cells bisect it alone with the smaller box cap
+    assert ChainRelaxation(s121, lam121, along=sol121.trajectory).cell_split == "first"
+    # the paper's T = 40 s: the power and the position both limit (a median ratio
+    # between the two thresholds), so the smaller of the two bounds decides each split
     s40 = Scenario.paper(T=40, L=400)
     sol40 = solve(s40, backend="nlp", starts=2, workers=1)
     lam40 = design_lambda(s40, sol40.trajectory, lam_hi=lambda_ceiling(Slots.of(s40)))
     c40 = ChainRelaxation(s40, lam40, along=sol40.trajectory)
-    assert POWER_SPLIT_RATIO <= c40._power_ratio(sol40.trajectory) < STRONG_POWER_RATIO
-    assert c40.power_first is True and c40.power_boxes == POWER_SPLIT_BOXES
+    assert MIXED_SPLIT_RATIO <= c40._power_ratio(sol40.trajectory) < POWER_SPLIT_RATIO
+    assert c40.cell_split == "both"
+    st40 = c40.refine(0.99 * sol40.aesr, target=1.003 * sol40.aesr, work_limit=1_000_000)
+    rng40 = np.random.default_rng(40)
+    around = [project_path(s40, sol40.trajectory + rng40.normal(0.0, scale, sol40.trajectory.shape))
+              for scale in (0.1, 1.0, 5.0)]
+    assert np.all(_lagrangian_values(s40, lam40, [sol40.trajectory, *around]) <= st40.value)
     st_ = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=3_000_000)
     assert st_.value >= sol.aesr and c.pruned > 0
     rng = np.random.default_rng(8)

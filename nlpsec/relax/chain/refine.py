@@ -46,8 +46,10 @@ cells where their values matter). At high SNR with Bob and Eve close together an
 from the route, that bound loses in q far more than a cell's own variation, and the
 second-order one loses only in the power's width: there (``POWER_SPLIT_RATIO``, judged
 once at the guiding trajectory) the cells bisect the power alone, with up to
-``POWER_SPLIT_BOXES`` boxes, or ``STRONG_POWER_BOXES`` where the power's width is nearly
-all they lose (``STRONG_POWER_RATIO``). Any bisection gives valid values.
+``POWER_SPLIT_BOXES`` boxes. In between (``MIXED_SPLIT_RATIO``), where neither bound
+is the looser one everywhere, each box is split where the smaller of the two bounds says
+(as the first bound's boxes are), with up to ``MIXED_SPLIT_BOXES`` boxes. Any bisection
+gives valid values.
 
 Rounding: the cell values come rounded outward from the box bounds; the chain sums add
 at most N values, and the final value gets a relative margin far above their rounding.
@@ -104,15 +106,16 @@ BOXES_PER_CELL: int | None = 20
 #: close together and far away): the second-order bound is then nearly exact in q and
 #: second order in the power's width, so the cells' branch and bounds bisect the power
 #: alone, with up to ``POWER_SPLIT_BOXES`` boxes each (the chain's own splits refine q).
-#: Elsewhere the power is not what the cells' values lose, and the boxes go where the
-#: bounds say. The regime is the scenario's (its SNR and geometry), hence one median.
-POWER_SPLIT_RATIO = 4.0
-POWER_SPLIT_BOXES = 60
-#: From this ratio on, the power's width is nearly all the cells' values lose, and a
-#: cell's bisection needs more boxes to get there (``STRONG_POWER_BOXES``); below it, the
-#: chain gets further with cheaper cells and more of them.
-STRONG_POWER_RATIO = 8.0
-STRONG_POWER_BOXES = 160
+#: The regime is the scenario's (its SNR and geometry), hence one median.
+POWER_SPLIT_RATIO = 8.0
+POWER_SPLIT_BOXES = 160
+#: From this ratio up to ``POWER_SPLIT_RATIO``, the power and the position both limit the
+#: cells' values: each box is bisected along the variable that the smaller of the two
+#: bounds says loosens it most (:func:`nlpsec.relax.boxes.bisect`), with up to
+#: ``MIXED_SPLIT_BOXES`` boxes per cell. Below it, the first-order bound decides alone
+#: (a third of the cost), with ``BOXES_PER_CELL``.
+MIXED_SPLIT_RATIO = 4.0
+MIXED_SPLIT_BOXES = 60
 #: Cells are pruned where their best chain is below the target less this fraction of the
 #: gap between target and incumbent (so that the pruned cells never hold the bound above
 #: the target through the outward rounding of the chain sums).
@@ -233,10 +236,11 @@ class ChainRelaxation:
         self.threads = threads
         self.s = Slots.of(scenario, feas_tol)
         self.frames = Frames.of(self.s, along)
-        # whether the cells bisect P alone, and with how many boxes each at most
+        # how the cells' branch and bounds bisect: "first" (where the first-order bound
+        # says), "both" (where the smaller of the two says) or "power" (P alone)
         ratio = self._power_ratio(along)
-        self.power_first = ratio >= POWER_SPLIT_RATIO
-        self.power_boxes = STRONG_POWER_BOXES if ratio >= STRONG_POWER_RATIO else POWER_SPLIT_BOXES
+        self.cell_split = ("power" if ratio >= POWER_SPLIT_RATIO else
+                           "both" if ratio >= MIXED_SPLIT_RATIO else "first")
         self.cell_rtol, self.cell_atol = cell_rtol, cell_atol
         self.rtol_now = cell_rtol     # the tolerance of the next cells' branch and bounds
         self.atol_now = cell_atol     # and its absolute part [bits/channel use]
@@ -286,7 +290,9 @@ class ChainRelaxation:
         out = np.empty(slot.size)
         s = self.frames.local
 
-        power = self.power_first
+        split = self.cell_split
+        cap = None if BOXES_PER_CELL is None else {
+            "first": BOXES_PER_CELL, "both": MIXED_SPLIT_BOXES, "power": POWER_SPLIT_BOXES}[split]
 
         def value(k):
             sl, c = slot[k], cells[k]
@@ -294,8 +300,8 @@ class ChainRelaxation:
             bb = branch_and_bound(s, self.lam, sl, rtol=self.rtol_now, atol=self.atol_now,
                                   max_boxes=self.max_boxes, max_rounds=200, g_pivot=piv, splits_q=1,
                                   deadline=self.deadline,
-                                  max_per_group=self.power_boxes if power and BOXES_PER_CELL else BOXES_PER_CELL,
-                                  split_by_first=True, power_only=power)
+                                  max_per_group=cap, split_by_first=split == "first",
+                                  power_only=split == "power")
             v = bb.upper + self.frames.margin
             out[k] = np.where(np.isnan(v), np.inf, v)
             return bb.boxes
@@ -314,10 +320,11 @@ class ChainRelaxation:
 
     def _power_ratio(self, along) -> float:
         """The median over the transmitting slots of what the first-order box bound loses
-        against the second-order one (:data:`POWER_SPLIT_RATIO`), at the points of
-        ``along`` ((N, 2) [m]) and the power that earns most there at λ (of 201,
-        :func:`nlpsec.relax.rate_grid`); 0 without ``along`` or where no slot transmits.
-        Any choice it makes gives valid values; it decides only where their boxes go."""
+        against the second-order one (:data:`POWER_SPLIT_RATIO`, :data:`MIXED_SPLIT_RATIO`),
+        at the points of ``along`` ((N, 2) [m]) and the power that earns most there at λ
+        (of 201, :func:`nlpsec.relax.rate_grid`); 0 without ``along`` or where no slot
+        transmits. Any choice it makes gives valid values; it decides only where the
+        cells' boxes go."""
         s, N = self.s, self.s.N
         if along is None:
             return 0.0
