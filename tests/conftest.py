@@ -37,14 +37,14 @@ HIDDEN87 = dict(T=87.0, L=100.0, bob=(-122.3, 256.3), eve=(284.6, -487.2), q_sta
 # positive rate lies in a small region near slots 7-12, so most cells are zero cells
 TINY50 = dict(T=50.0, L=400, bob=(-239.8, -320.6), eve=(351.5, -307.1), q_start=(38.5, -261.9),
               q_end=(68.0, 202.4))
-# a slow, weak link that must turn before it reaches Bob (whole-scenario parameters): 121
-# slots at full speed, of which slots 47-85 transmit; the others' sets hold no rate worth
-# more than about 1e-7
 # high SNR with Bob and Eve 64 m apart and 500 m from the route (the whole-scenario sample's
 # geometry 60): the rate is a small difference of two large terms
 CLOSE58 = dict(T=58.0, dt=1.0, H=100.0, v_max=10.0, p_max_dbm=30.0, p_avg_dbm=24.9, xi0_db=70.0, L=math.inf,
                eps_bob=5.395e-4, eps_eve=1.06e-3, bob=(481.2, 331.1), eve=(494.7, 268.1),
                q_start=(-108.8, -157.3), q_end=(-49.9, 243.5))
+# a slow, weak link that must turn before it reaches Bob (whole-scenario parameters): 121
+# slots at full speed, of which slots 47-85 transmit; the others' sets hold no rate worth
+# more than about 1e-7
 WEAK121 = dict(T=121, dt=1, L=math.inf, H=100, v_max=5, p_max_dbm=20, p_avg_dbm=14, xi0_db=50,
                eps_bob=1.1822e-4, eps_eve=6.7463e-3, bob=(215.7, 33.9), eve=(353.7, -396.6),
                q_start=(242.2, -344.4), q_end=(-119.4, -79.2))

@@ -457,7 +457,8 @@ def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(wea
     # Bob and Eve close together and far from the route, xi0 70 dB: the first-order box
     # bound loses many times what the second-order one does, so every slot's cells bisect
     # the power alone; not on the slow weak link (xi0 50 dB), nor without a trajectory
-    # to judge at. The bound covers the NLP's design and trajectories around it
+    # to judge at, where the first-order bound decides. The bound covers the NLP's design
+    # and trajectories around it, in either way of splitting
 
     s = Scenario.paper(**CLOSE58)
     sol = solve(s, backend="nlp", starts=2, workers=1)
@@ -478,6 +479,7 @@ def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(wea
     rng40 = np.random.default_rng(40)
     around = [project_path(s40, sol40.trajectory + rng40.normal(0.0, scale, sol40.trajectory.shape))
               for scale in (0.1, 1.0, 5.0)]
+    assert all(check_feasible(s40, q, np.zeros(s40.N)).ok for q in around)
     assert np.all(_lagrangian_values(s40, lam40, [sol40.trajectory, *around]) <= st40.value)
     st_ = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=3_000_000)
     assert st_.value >= sol.aesr and c.pruned > 0
@@ -508,7 +510,7 @@ def test_chain_bound_is_above_random_feasible_designs(scenario, seed):
     assert free.value >= best
     # with an incumbent below the best design and a target above it, the chain prunes
     # cells and makes slots idle within its share of the gap: the bound stays above
-    # (cells in frames along a design, their power bisected alone where its SNR asks)
+    # (cells in frames along a design, split as the scenario's power ratio asks)
     aimed = ChainRelaxation(scenario, lam, along=designs[0][0]).refine(0.9 * best, target=1.2 * best,
                                                                        work_limit=250_000, max_cells=10_000)
     assert aimed.value >= best

@@ -322,9 +322,9 @@ class ChainRelaxation:
         """The median over the transmitting slots of what the first-order box bound loses
         against the second-order one (:data:`POWER_SPLIT_RATIO`, :data:`MIXED_SPLIT_RATIO`),
         at the points of ``along`` ((N, 2) [m]) and the power that earns most there at λ
-        (of 201, :func:`nlpsec.relax.rate_grid`); 0 without ``along`` or where no slot
-        transmits. Any choice it makes gives valid values; it decides only where the
-        cells' boxes go."""
+        (of 201, :func:`nlpsec.relax.lagrangian.rate_grid`); 0 without ``along`` or where
+        no slot transmits. Any choice it makes gives valid values; it decides only where
+        the cells' boxes go."""
         s, N = self.s, self.s.N
         if along is None:
             return 0.0
