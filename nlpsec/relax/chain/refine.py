@@ -87,9 +87,9 @@ GAP_SHARE = 0.05
 #: that is more, so that a round (and the work limit's granularity) stays short.
 MAX_SPLITS_PER_ROUND = 8000
 #: Late rounds are mostly their DP, whose cost grows with the cells, so a round that
-#: splits more pays for it with fewer rounds; a round then adds up to about 0.375 times
+#: splits more pays for it with fewer rounds; a round then adds up to about 0.75 times
 #: the cells alive.
-SPLITS_PER_CELL = 0.125
+SPLITS_PER_CELL = 0.25
 #: In frames along the motion, a cell is split across one axis only when that axis's
 #: slack (:meth:`ChainRelaxation._split`) is this many times the other's, else in four.
 SPLIT_RATIO = 2.0
