@@ -40,6 +40,7 @@ import numpy as np
 
 from ..knapsack import add_slot, max_plus
 from .bnb import branch_and_bound
+from .chain.refine import STALL_MARGIN, stalled
 from .slots import REL, Slots
 
 __all__ = ["EnergyBound", "EnergyRefinement", "EnergyState", "energy_bound", "first_table_bytes"]
@@ -269,7 +270,10 @@ class EnergyRefinement:
 
         ``useful_below``: a bound already known; the call stops ("stalled") when, at the
         rate of its last :data:`STALL_ROUNDS` rounds, this one would need more than
-        :data:`USEFUL_ROUNDS` more to get below it. ``deadline``: a
+        :data:`USEFUL_ROUNDS` more to get below it, or, at its rate per work unit over the
+        last half of its rounds, more than ``STALL_MARGIN`` times the work left
+        (:func:`nlpsec.relax.chain.refine.stalled`, as for the chain): its rounds grow
+        costlier as the bins get finer, so a few can take the whole limit. ``deadline``: a
         ``time.perf_counter()`` value at which the call stops ("time"; the new bins'
         branch and bounds stop there too, their values valid, looser): a cap whose
         result depends on the machine's speed."""
@@ -277,7 +281,7 @@ class EnergyRefinement:
         inc = max(incumbent, 0.0)
         prune_at = inc + max(target - inc, 0.0) * (1.0 - PRUNE_MARGIN)
         thr = self._from_aesr(prune_at) if prune_at > 0 else -math.inf
-        reason, flat, history = "no split", 0, []
+        reason, flat, history, spent = "no split", 0, [], []
         while True:
             total, through = self._knapsack(thr)
             self.rounds += 1
@@ -285,10 +289,13 @@ class EnergyRefinement:
             flat = 0 if value < self.best_value * (1.0 - 1e-9) else flat + 1
             self.best_value = min(self.best_value, value)
             history.append(self.best_value)
+            spent.append((self.work, self.best_value))
             if self.best_value <= target:
                 reason = "target"
                 break
-            if flat >= STALL_ROUNDS or self._useless(history, useful_below):
+            if (flat >= STALL_ROUNDS or self._useless(history, useful_below)
+                    or (useful_below is not None
+                        and stalled(spent, useful_below, (work_limit - (self.work - w0)) * STALL_MARGIN))):
                 reason = "stalled"
                 break
             if deadline is not None and time.perf_counter() > deadline:

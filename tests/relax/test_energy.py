@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve
 from nlpsec.primal import best_power
-from nlpsec.relax.energy import MAX_TABLE_BYTES, EnergyRefinement, energy_bound, first_table_bytes
+from nlpsec.relax.energy import MAX_TABLE_BYTES, STALL_ROUNDS, EnergyRefinement, energy_bound, first_table_bytes
 from nlpsec.relax.slots import Slots
 
 # a weak link where one slot at P_max spends most of the budget and the rest cannot make
@@ -136,6 +136,19 @@ def test_the_global_backend_certifies_a_slow_weak_link_with_refined_bins():
     sol = solve(s, backend="global", workers=1)
     assert sol.status == "optimal" and sol.certified_gap <= 1e-3
     assert sol.certificate.energy_bound == sol.upper_bound < sol.certificate.first_bound
+
+
+def test_the_refinement_stops_where_its_rate_per_work_cannot_reach_the_known_bound():
+    # a known bound at half the optimum, which no bound of this scenario gets below: at its
+    # rate per work unit the call cannot get there within the work left, and it stops
+    # before the rounds alone could tell (its rounds grow costlier as the bins get finer)
+    s = Scenario.paper(**TWELVE)
+    design = solve(s, backend="nlp", starts=4, workers=1)
+    free = EnergyRefinement(Slots.of(s)).refine(design.aesr, target=0.0, work_limit=2_000_000)
+    state = EnergyRefinement(Slots.of(s)).refine(design.aesr, target=0.0, work_limit=2_000_000,
+                                                 useful_below=0.5 * design.aesr)
+    assert state.reason == "stalled" and state.rounds <= STALL_ROUNDS < free.rounds
+    assert design.aesr <= free.value <= state.value and state.work < free.work
 
 
 def test_the_refinement_keeps_to_its_work_limit_and_deadline():
