@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 
 from nlpsec import Scenario, aesr, check_feasible, solve
 from nlpsec.primal import best_power
-from nlpsec.relax.energy import MAX_TABLE_BYTES, STALL_ROUNDS, EnergyRefinement, energy_bound, first_table_bytes
+from nlpsec.relax.energy import (MAX_TABLE_BYTES, STALL_ROUNDS, EnergyRefinement, energy_bound,
+                                 first_table_bytes)
 from nlpsec.relax.slots import Slots
 
 # a weak link where one slot at P_max spends most of the budget and the rest cannot make
