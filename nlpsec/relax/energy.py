@@ -281,21 +281,20 @@ class EnergyRefinement:
         inc = max(incumbent, 0.0)
         prune_at = inc + max(target - inc, 0.0) * (1.0 - PRUNE_MARGIN)
         thr = self._from_aesr(prune_at) if prune_at > 0 else -math.inf
-        reason, flat, history, spent = "no split", 0, [], []
+        reason, flat, history = "no split", 0, []   # history: (work, bound) per round
         while True:
             total, through = self._knapsack(thr)
             self.rounds += 1
             value = _to_aesr(self.s, max(total, self.pruned_max)) if math.isfinite(total) else math.inf
             flat = 0 if value < self.best_value * (1.0 - 1e-9) else flat + 1
             self.best_value = min(self.best_value, value)
-            history.append(self.best_value)
-            spent.append((self.work, self.best_value))
+            history.append((self.work, self.best_value))
             if self.best_value <= target:
                 reason = "target"
                 break
             if (flat >= STALL_ROUNDS or self._useless(history, useful_below)
                     or (useful_below is not None
-                        and stalled(spent, useful_below, (work_limit - (self.work - w0)) * STALL_MARGIN))):
+                        and stalled(history, useful_below, (work_limit - (self.work - w0)) * STALL_MARGIN))):
                 reason = "stalled"
                 break
             if deadline is not None and time.perf_counter() > deadline:
@@ -345,13 +344,14 @@ class EnergyRefinement:
         return split, bool(np.any(width[split] == u))
 
     @staticmethod
-    def _useless(history: list[float], useful_below: float | None) -> bool:
+    def _useless(history: list[tuple[int, float]], useful_below: float | None) -> bool:
         """Whether the bound, above ``useful_below``, would take more than USEFUL_ROUNDS
         rounds to get below it at the rate of its last STALL_ROUNDS rounds."""
-        if useful_below is None or len(history) <= STALL_ROUNDS or not history[-1] > useful_below:
+        values = [v for _, v in history]
+        if useful_below is None or len(values) <= STALL_ROUNDS or not values[-1] > useful_below:
             return False
-        rate = (history[-1 - STALL_ROUNDS] - history[-1]) / STALL_ROUNDS
-        return not math.isfinite(rate) or rate * USEFUL_ROUNDS < history[-1] - useful_below
+        rate = (values[-1 - STALL_ROUNDS] - values[-1]) / STALL_ROUNDS
+        return not math.isfinite(rate) or rate * USEFUL_ROUNDS < values[-1] - useful_below
 
     def _keep(self, keep: np.ndarray) -> None:
         self.slot, self.a, self.b, self.value = self.slot[keep], self.a[keep], self.b[keep], self.value[keep]
