@@ -453,6 +453,43 @@ def test_slots_made_idle_keep_every_trajectory_below_the_chain(weak121):
     assert c0.idle_extra == 0.0 and c0.active.size > c.active.size + 40
 
 
+def test_a_round_splits_at_least_the_cells_its_dp_costs_and_the_bound_holds(weak121):
+    # every round after the first splits at least as many of the cells worth splitting as
+    # the boxes of its DP's work buy at the last round's boxes per split cell (or all of
+    # them, where fewer are worth it), within the round's budget; the bound still covers
+    # the NLP's design and trajectories around it
+
+    s, sol, lam = weak121
+    c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)
+    rounds = []
+    choose = c._choose_splits
+
+    def spy(dp, thr, max_cells):
+        lo = thr if math.isfinite(thr) else float(np.min(dp.through))
+        cut = lo + chain_refine.SPLIT_FRACTION * (dp.total - lo)
+        size = np.maximum(c.cells[:, 1] - c.cells[:, 0], c.cells[:, 3] - c.cells[:, 2])
+        worth = int(np.count_nonzero((dp.through >= cut) & (size > c.min_size)))
+        bps, cells = c.boxes_per_split, c.cells.shape[0]
+        split, why = choose(dp, thr, max_cells)
+        per_round = max(chain_refine.MAX_SPLITS_PER_ROUND, int(chain_refine.SPLITS_PER_CELL * cells))
+        rounds.append((bps, cells, worth, 0 if split is None else int(np.count_nonzero(split)),
+                       min(max_cells - cells, 3 * per_round) // 3))
+        return split, why
+
+    c._choose_splits = spy
+    state = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=3_000_000)
+    later = [r for r in rounds if r[0] is not None and r[2] > 0]
+    assert len(later) >= 3
+    for bps, cells, worth, made, budget in later:
+        fill = int(chain_refine.DP_WEIGHT * cells / bps)
+        assert made >= min(fill, worth, budget)
+    rng = np.random.default_rng(5)
+    trajs = [sol.trajectory] + [project_path(s, sol.trajectory + rng.normal(0.0, scale, sol.trajectory.shape))
+                                for scale in (0.3, 1.0, 3.0)]
+    assert all(check_feasible(s, q, np.zeros(s.N)).ok for q in trajs)
+    assert np.all(_lagrangian_values(s, lam, trajs) <= state.value)
+
+
 def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(weak121):
     # Bob and Eve close together and far from the route, xi0 70 dB: the first-order box
     # bound loses many times what the second-order one does, so every slot's cells bisect

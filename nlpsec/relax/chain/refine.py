@@ -15,7 +15,11 @@ Splitting: cells whose best chain is in the top quarter of the remaining slack a
 (a child's value is at most its parent's), so cells become small (against v_max dt) only
 where the path can still go, and stay large elsewhere; of those, a round splits only the
 cells whose extents are at least ``SLACK_SHARE`` of the largest (a cell already small
-against the others adds little to any move, and splitting it lowers no chain). In
+against the others adds little to any move, and splitting it lowers no chain). A round
+costs a DP over every cell alive, so it splits at least as many cells as the boxes of
+that DP's work buy (at the boxes per split cell of the round before), the largest of
+the cells worth splitting first: late in a run, where a few large cells would set the
+share, rounds would otherwise split a few cells each and spend the work on DPs. In
 frames along the motion (:class:`nlpsec.relax.chain.cells.Frames`) a cell is split across
 the axis that adds more slack. Each round's value is a valid bound; the smallest is kept.
 
@@ -252,6 +256,7 @@ class ChainRelaxation:
         # here: a cut value is looser, still valid); refine() sets it per call
         self.deadline: float | None = deadline
         self.last_dp = 0.0                   # wall time of the last chain DP [s] (for the log)
+        self.boxes_per_split: float | None = None   # of the last round's splits (boxes per split cell)
         # the last DP's result while no cell was split since: pruning keeps it exact (a
         # cell's best chain never passes a pruned cell, whose chains are all below the
         # threshold), so a call that starts where the last one stopped reuses it
@@ -555,9 +560,15 @@ class ChainRelaxation:
             split = (through >= cut) & (size > self.min_size)
         if np.count_nonzero(split) == 0:
             return None, "no split"
-        # of those, only the cells that add most to a move's length (SLACK_SHARE)
+        # of those, only the cells that add most to a move's length (SLACK_SHARE), but at
+        # least as many as the next DP's work would value (the boxes per split cell of the
+        # last round), the largest first: a round's DP costs the same however few it splits
         slack = self._move_slack()
+        worth = np.flatnonzero(split)
         split &= slack >= SLACK_SHARE * float(np.max(slack[split]))
+        fill = 0 if self.boxes_per_split is None else int(DP_WEIGHT * self.cells.shape[0] / self.boxes_per_split)
+        if np.count_nonzero(split) < fill:
+            split[worth[np.argsort(-slack[worth], kind="stable")[:fill]]] = True
         per_round = max(MAX_SPLITS_PER_ROUND, int(SPLITS_PER_CELL * self.cells.shape[0]))
         budget = min(max_cells - self.cells.shape[0], 3 * per_round)
         if 3 * np.count_nonzero(split) > budget:
@@ -618,7 +629,9 @@ class ChainRelaxation:
         kslot = np.concatenate([np.tile(sl[four], 4), np.tile(sl[only_u], 2), np.tile(sl[only_v], 2)])
         kpar = np.concatenate([np.tile(parent[four], 4), np.tile(parent[only_u], 2), np.tile(parent[only_v], 2)])
         kids = shrink_to_set(self.s, kslot, kids, centres=self.frames.centres)
+        boxes0 = self.boxes
         kval = np.minimum(self._values(kslot, kids), kpar)   # a child is inside its parent
+        self.boxes_per_split = max((self.boxes - boxes0) / max(c.shape[0], 1), 1.0)
         self._drop(mask)
         self.cells = np.concatenate([self.cells, kids])
         self.slot = np.concatenate([self.slot, kslot])
