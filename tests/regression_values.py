@@ -16,7 +16,11 @@ for case in doc["cases"]:
         for r in case["rows"]:
             if r["aesr"] is not None:
                 values[f"{s['T']:g}/{float(s['L']):g}/{r['scheme']}/{r['backend']}"] = r["aesr"]
-out = {"_comment": f"copied from {src} ({doc['provenance']['command']}, commit {doc['provenance']['git_commit']})",
-       "seed": doc["provenance"]["seed"], "starts": doc["provenance"]["starts"], "values": dict(sorted(values.items()))}
+# the command and commit are in the run's record beside the tables (run.json, not in git)
+run_file = src.with_name("run.json")
+run = json.loads(run_file.read_text()) if run_file.exists() else {}
+study = doc["study"]
+out = {"_comment": f"copied from {src} ({study['command']}, commit {run.get('commit', 'unknown')})",
+       "seed": study["seed"], "starts": study["starts"], "values": dict(sorted(values.items()))}
 (pathlib.Path(__file__).parent / "regression_values.json").write_text(json.dumps(out, indent=1) + "\n")
 print(f"{len(values)} values written")
