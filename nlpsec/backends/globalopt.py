@@ -39,9 +39,10 @@ The status is ``optimal`` iff upper_bound - aesr <= max(tol * upper_bound, atol)
 the run); :class:`nlpsec.Certificate` says what was certified and what ended the run.
 
 Work, not time: the relaxation's effort is counted in work units that do not depend on
-the machine (a box bounded, :data:`~nlpsec.relax.chain.refine.DP_WEIGHT` per cell per
-round of the chain's DP, or :data:`~nlpsec.relax.energy.DP_ENTRIES_PER_UNIT` entries of
-the budget-exact bound's knapsack), and the local solves are counted (every start, every
+the machine (a box bounded, the chain's DP by its cells and the tree nodes it visits,
+:data:`~nlpsec.relax.chain.refine.DP_WEIGHT`, or
+:data:`~nlpsec.relax.energy.DP_ENTRIES_PER_UNIT` entries of the budget-exact bound's
+knapsack), and the local solves are counted (every start, every
 refinement), so the same call on the same inputs returns the same design, bound and
 status on one machine whatever its load, in one or several processes. ``time_limit`` is
 only a cap: where it ends a run first, the status says so and the result depends on the
@@ -67,7 +68,7 @@ from ..primal import (best_power, budget_power, dual_pruned_power, feasible_blen
 from ..relax import (Bound, ChainRelaxation, Slots, design_lambda, lagrangian_bound, lambda_ceiling,
                      split_allocations, upper_bound)
 from ..relax.energy import MAX_TABLE_BYTES, EnergyRefinement, first_table_bytes
-from ..relax.chain.refine import BYTES_PER_CELL, DP_WEIGHT
+from ..relax.chain.refine import BYTES_PER_CELL
 from ..scenario import Scenario
 from ..solution import SOLUTION_PRESENT, Solution
 from ..trajectories import line_segment
@@ -78,7 +79,7 @@ __all__ = ["solve", "Candidate", "CandidatePool", "fitted_design"]
 
 log = logging.getLogger(__name__)
 
-#: Work units [boxes and DP cells, :data:`nlpsec.relax.chain.refine.DP_WEIGHT`] of a run
+#: Work units [boxes and the chain's DPs, :data:`nlpsec.relax.chain.refine.DP_WEIGHT`] of a run
 #: by default: about the relaxation's work that a 2-core machine does in a minute.
 WORK_LIMIT = 100_000_000
 #: Memory [bytes] the chain relaxation's cells may take by default.
@@ -485,7 +486,7 @@ def _chain(run: _Run, workers, feas_tol: float):
         rounds, work0 = chain.rounds, chain.work
         state = chain.refine(inc, target=target, useful_below=run.ub, horizon=left, max_cells=max_cells,
                              work_limit=min(left, max(int(CHAIN_SLICE * budget.work_limit),
-                                                      6 * DP_WEIGHT * chain.cells.shape[0])),
+                                                      6 * chain.dp_cost())),
                              deadline=cap)
         budget.spent = spent0 + chain.work
         budget.timed_out |= state.reason == "time"

@@ -23,7 +23,8 @@ def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajector
     sol = solve(s, backend="global", tol=1e-2, work_limit=3_000_000, workers=1)
     assert_valid_solution(sol)
     assert sol.status == "max_iter" and sol.certificate.stopped_by == "work_limit"
-    assert sol.upper_bound >= sol.aesr and sol.certificate.work >= 3_000_000
+    # the work spent, up to the round that would not fit in what was left
+    assert sol.upper_bound >= sol.aesr and sol.certificate.work >= 1_500_000
     assert 1.0 < sol.certificate.chain_lam < 1.08 and sol.certificate.lam > 2.0
 
 

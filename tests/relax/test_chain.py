@@ -455,7 +455,8 @@ def test_slots_made_idle_keep_every_trajectory_below_the_chain(weak121):
 
 def test_a_round_splits_at_least_the_cells_its_dp_costs_and_the_bound_holds(weak121):
     # every round after the first splits at least as many of the cells worth splitting as
-    # the boxes of its DP's work buy at the last round's boxes per split cell (or all of
+    # the boxes of its DP's work (at the last DP's work per cell) buy at the last round's
+    # boxes per split cell (or all of
     # them, where fewer are worth it), within the round's budget; the bound still covers
     # the NLP's design and trajectories around it
 
@@ -469,10 +470,10 @@ def test_a_round_splits_at_least_the_cells_its_dp_costs_and_the_bound_holds(weak
         cut = lo + chain_refine.SPLIT_FRACTION * (dp.total - lo)
         size = np.maximum(c.cells[:, 1] - c.cells[:, 0], c.cells[:, 3] - c.cells[:, 2])
         worth = int(np.count_nonzero((dp.through >= cut) & (size > c.min_size)))
-        bps, cells = c.boxes_per_split, c.cells.shape[0]
+        bps, cells, dp_cost = c.boxes_per_split, c.cells.shape[0], c.dp_cost()
         split, why = choose(dp, thr, max_cells)
         per_round = max(chain_refine.MAX_SPLITS_PER_ROUND, int(chain_refine.SPLITS_PER_CELL * cells))
-        rounds.append((bps, cells, worth, 0 if split is None else int(np.count_nonzero(split)),
+        rounds.append((bps, dp_cost, worth, 0 if split is None else int(np.count_nonzero(split)),
                        min(max_cells - cells, 3 * per_round) // 3))
         return split, why
 
@@ -480,9 +481,8 @@ def test_a_round_splits_at_least_the_cells_its_dp_costs_and_the_bound_holds(weak
     state = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=3_000_000)
     later = [r for r in rounds if r[0] is not None and r[2] > 0]
     assert len(later) >= 3
-    for bps, cells, worth, made, budget in later:
-        fill = int(chain_refine.DP_WEIGHT * cells / bps)
-        assert made >= min(fill, worth, budget)
+    for bps, dp_cost, worth, made, budget in later:
+        assert made >= min(int(dp_cost / bps), worth, budget)
     rng = np.random.default_rng(5)
     trajs = [sol.trajectory] + [project_path(s, sol.trajectory + rng.normal(0.0, scale, sol.trajectory.shape))
                                 for scale in (0.3, 1.0, 3.0)]

@@ -20,7 +20,7 @@ __all__ = ["max_compatible", "LEAF_BOXES"]
 
 
 def max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
-                   frames=None, floor=None) -> tuple[np.ndarray, np.ndarray]:
+                   frames=None, floor=None, visits=None) -> tuple[np.ndarray, np.ndarray]:
     """For each box B[j] (rows x0, x1, y0, y1 [m]): the largest FA[i] over the boxes A[i]
     at most sqrt(reach2) from it (-inf if none) and that i (-1 if none; of equal values,
     the first in a stable sort by decreasing FA). The reach is widened by 4e-6 of the
@@ -40,6 +40,10 @@ def max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
     ``floor`` (one value per B box, optional): only the A boxes above floor[j] count for
     B[j] (its result is -inf if none of them is in reach): exact wherever the caller keeps
     the larger of the result and floor[j].
+
+    ``visits`` (an int64 array of one element, optional): the tree nodes the searches
+    visit are added to visits[0], the measure of this call's work (it depends on the
+    inputs only, and the time on it).
     """
     best = np.full(B.shape[0], -np.inf)
     src = np.full(B.shape[0], -1)
@@ -63,8 +67,9 @@ def max_compatible(A: np.ndarray, FA: np.ndarray, B: np.ndarray, reach2: float,
         cap = np.searchsorted(-FAs, -np.asarray(floor, dtype=float), side="left").astype(np.int64)
     tree = _Tree.of(a0, a1)
     out = np.empty(B.shape[0], dtype=np.int64)
+    count = np.zeros(1, dtype=np.int64) if visits is None else visits
     _best_ranks(a0, b0, a1, b1, two, limit, tree.items, tree.hull, tree.minrank, tree.leaf0,
-                LEAF_BOXES, cap, out)
+                LEAF_BOXES, cap, out, count)
     hit = out < cap
     best[hit], src[hit] = FAs[out[hit]], order[out[hit]]
     return best, src
@@ -184,7 +189,7 @@ def _select(key, other, perm, s, e, m):
 
 
 @njit(nogil=True, cache=True)
-def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, cap, out):
+def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, cap, out, visits):
     """out[j]: the smallest rank of an A box within sqrt(limit) of B box j in both views
     (a0, b0: A's and B's boxes in the first, rows lo u, hi u, lo v, hi v, A in rank
     order; a1, b1 in the second, used when ``two``), among ranks < cap[j]; cap[j] if none.
@@ -194,9 +199,11 @@ def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, c
     either view); a node whose hull lies wholly within reach gives its best rank at once
     (every box in it is in reach); a leaf is scanned in rank order up to its first box in
     reach. The gap between two boxes on an axis is max(lo_A - hi_B, lo_B - hi_A, 0); a
-    pair is within reach when gap_u² + gap_v² <= limit.
+    pair is within reach when gap_u² + gap_v² <= limit. visits[0] gains the nodes taken
+    from the stack.
     """
     stack = np.empty(2 * int(math.log2(hull.shape[0] + 1)) + 4, dtype=np.int64)
+    seen = 0
     for j in range(b0.shape[0]):
         best = cap[j]
         lu, hu, lv, hv = b0[j, 0], b0[j, 1], b0[j, 2], b0[j, 3]
@@ -205,6 +212,7 @@ def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, c
         top = 1
         while top:
             top -= 1
+            seen += 1
             k = stack[top]
             if minrank[k] >= best:
                 continue
@@ -238,6 +246,7 @@ def _best_ranks(a0, b0, a1, b1, two, limit, items, hull, minrank, leaf0, leaf, c
             stack[top + 1] = x
             top += 2
         out[j] = best
+    visits[0] += seen
 
 
 @njit(nogil=True, cache=True, inline="always")

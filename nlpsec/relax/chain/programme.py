@@ -58,11 +58,14 @@ class ChainDP:
     """The DP's result: ``total``, the best chain's sum (constants included, -inf if no
     chain exists); ``through`` (M,), each cell's best chain through it (+inf where a cell
     value is +inf, never pruned); ``path`` (N, 2) [m]: the best chain's cell centres, the
-    other slots straight between them, or None."""
+    other slots straight between them, or None; ``visits``: the tree nodes its searches
+    for compatible cells visited (:func:`~nlpsec.relax.chain.compat.max_compatible`), the
+    measure of its work."""
 
     total: float
     through: np.ndarray
     path: np.ndarray | None
+    visits: int = 0
 
 
 def best_chains(p: Programme) -> ChainDP:
@@ -73,7 +76,7 @@ def best_chains(p: Programme) -> ChainDP:
     # the idle slots' largest values and IDLE_VALUE per skippable slot, in every chain
     const = p.idle_sum + IDLE_VALUE * np.count_nonzero(p.skip)
     if act.size == 0:   # every slot idle or skipped: the chain sum is that constant
-        return ChainDP(const, np.zeros(0), None)
+        return ChainDP(const, np.zeros(0), None, 0)
     cells, slot, value = p.cells, p.slot, p.value
     starts = np.searchsorted(slot, np.arange(N + 1))
 
@@ -91,7 +94,10 @@ def best_chains(p: Programme) -> ChainDP:
     last_kept = kept[np.searchsorted(kept, np.arange(K), side="left") - 1]   # the last kept < k, or -1
     next_kept = kept[np.searchsorted(kept, np.arange(K), side="right")]      # the first kept > k, or K
 
-    def best_of(k, others, values, open_end):
+    # the nodes each pass's searches visit (one counter per pass: they may run side by side)
+    seen_forward, seen_backward = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+
+    def best_of(k, others, values, open_end, seen):
         """For each cell of active slot k: the largest value over the compatible cells
         of the active slots ``others`` (nearest first), and that cell's index (-1 if
         none); at least 0 (index -1) if ``open_end`` (the chain may start or end here)."""
@@ -106,7 +112,7 @@ def best_chains(p: Programme) -> ChainDP:
             # best from the nearest slot, and the others leave at once
             got, at = max_compatible(cells[a0:a1], values[a0:a1], cells[b0:b1],
                                      reach2(abs(m - n)), frames=p.frames.pair(n, m),
-                                     floor=best if (i or open_end) else None)
+                                     floor=best if (i or open_end) else None, visits=seen)
             better = got > best
             best[better], src[better] = got[better], a0 + at[better]
         return best, src
@@ -115,7 +121,8 @@ def best_chains(p: Programme) -> ChainDP:
         for k in range(K):
             m = act[k]
             b0, b1 = starts[m], starts[m + 1]
-            best, src = best_of(k, range(k - 1, max(last_kept[k], 0) - 1, -1), F, last_kept[k] < 0)
+            best, src = best_of(k, range(k - 1, max(last_kept[k], 0) - 1, -1), F, last_kept[k] < 0,
+                                seen_forward)
             F[b0:b1] = value[b0:b1] + best
             arg[b0:b1] = src
 
@@ -123,7 +130,8 @@ def best_chains(p: Programme) -> ChainDP:
         for k in range(K - 1, -1, -1):
             n = act[k]
             a0, a1 = starts[n], starts[n + 1]
-            best, _ = best_of(k, range(k + 1, min(next_kept[k], K - 1) + 1), Bk, next_kept[k] >= K)
+            best, _ = best_of(k, range(k + 1, min(next_kept[k], K - 1) + 1), Bk, next_kept[k] >= K,
+                              seen_backward)
             Bk[a0:a1] = value[a0:a1] + best
 
     # the two passes are independent: with a second core, the backward one runs in a
@@ -149,4 +157,4 @@ def best_chains(p: Programme) -> ChainDP:
         path = np.column_stack([np.interp(n, at, pts[:, 0]), np.interp(n, at, pts[:, 1])])
     through = F + Bk - value + const
     through = np.where(np.isfinite(value), through, np.where(value > 0, np.inf, -np.inf))
-    return ChainDP(total + const, through, path)
+    return ChainDP(total + const, through, path, int(seen_forward[0] + seen_backward[0]))

@@ -138,11 +138,18 @@ SLACK_SHARE = 0.1
 #: The smallest cell edge [m] that :meth:`ChainRelaxation.refine` goes down to when every
 #: cell worth splitting is at ``min_size``.
 MIN_SIZE_FLOOR = 1e-4
-#: Work units of one cell in one round of the chain's DP. The chain's work is counted in
-#: units that do not depend on the machine: one unit per box a cell's branch and bound
-#: examines, ``DP_WEIGHT`` per cell per DP round (a DP visit of a cell costs about five
-#: box bounds). A run of the same work gives the same bound on every machine.
-DP_WEIGHT = 5
+#: Work units of the chain's DP. The chain's work is counted in units that do not depend
+#: on the machine: one unit per box a cell's branch and bound examines; per DP round,
+#: ``DP_WEIGHT`` per cell (its arrays and trees) and one unit per ``VISITS_PER_UNIT`` tree
+#: nodes its searches for compatible cells visit (a node visit costs about 1/45 of a box
+#: bound; where the cells crowd along the edge of reach, as on short flights that must
+#: turn, a search visits hundreds of nodes per cell, and the DP costs as much as that).
+#: A run of the same work gives the same bound on every machine.
+DP_WEIGHT = 1
+VISITS_PER_UNIT = 45
+#: The DP's work per cell [work units] assumed until a DP has measured it (about what it
+#: costs where the cells do not crowd).
+DP_PRIOR = 5.0
 #: Slots whose cells are all worth little leave the programme as idle slots (each adds its
 #: largest cell value as a constant) while those constants, beyond the first idle slots',
 #: stay within this share of the gap between the incumbent and the target: far from the
@@ -179,7 +186,7 @@ class ChainState:
     boxes: int
     path: np.ndarray | None
     wall_time: float
-    #: work units spent over all calls (boxes examined plus DP_WEIGHT per cell per DP)
+    #: work units spent over all calls (boxes examined plus the DPs' work, DP_WEIGHT)
     work: int = 0
     #: why the last call stopped: "target", "work" (its work limit), "time" (its
     #: deadline), "stalled", "empty", "no split" or "cell budget" (only "work" and "time"
@@ -252,6 +259,7 @@ class ChainRelaxation:
         self.max_boxes = int(max_boxes)
         self.boxes = 0
         self.work = 0                        # work units spent (DP_WEIGHT)
+        self.dp_per_cell = DP_PRIOR          # the last DP's work per cell [work units]
         # perf_counter() by which the cells' branch and bounds must end (the initial ones
         # here: a cut value is looser, still valid); refine() sets it per call
         self.deadline: float | None = deadline
@@ -407,14 +415,24 @@ class ChainRelaxation:
 
     def _chains(self) -> ChainDP:
         """The DP over the cells (sorted by slot first, in place)."""
-        self.work += DP_WEIGHT * self.cells.shape[0]
         order = np.argsort(self.slot, kind="stable")
         if self.active.size:
             self.cells, self.slot, self.value = self.cells[order], self.slot[order], self.value[order]
-        return best_chains(Programme(
+        dp = best_chains(Programme(
             N=self.s.N, cells=self.cells, slot=self.slot, value=self.value, active=self.active, skip=self.skip,
             idle_sum=self.idle_sum, step=self.s.step_relaxed, frames=self.frames,
             q_start=self.scenario.q_start, q_end=self.scenario.q_end, threaded=self._threaded(self.slot.size)))
+        cells = self.cells.shape[0]
+        work = DP_WEIGHT * cells + dp.visits // VISITS_PER_UNIT
+        self.work += work
+        if cells:
+            self.dp_per_cell = work / cells
+        return dp
+
+    def dp_cost(self, cells: int | None = None) -> int:
+        """The work units [:data:`DP_WEIGHT`] a DP over ``cells`` cells (default: those
+        alive) is expected to cost, at the last DP's work per cell."""
+        return int(math.ceil(self.dp_per_cell * (self.cells.shape[0] if cells is None else cells)))
 
     def _to_aesr(self, total_sum: float) -> float:
         """(1 - eps_b) [λ P_bar + total / N], rounded outward (sum units -> AESR)."""
@@ -468,7 +486,7 @@ class ChainRelaxation:
             gap = (goal - incumbent) / (1.0 - self.scenario.eps_bob) * self.s.N
             self._idle_room = max(self._idle_room, IDLE_SHARE * gap)
             self._idle_slots()
-        dp_cost = DP_WEIGHT * self.cells.shape[0]
+        dp_cost = self.dp_cost()
         if self.rounds and (0 if self._dp_stands() else dp_cost) + dp_cost > work_limit:
             # no room for a DP (unless the last one stands), splits and the next DP
             return self._state(t0, "work")
@@ -496,7 +514,7 @@ class ChainRelaxation:
                 break
             # the next round's DP cannot be cut: start the round only if its DP fits
             # (at most 4 cells per split cell)
-            if used + DP_WEIGHT * (self.cells.shape[0] + 3 * np.count_nonzero(split)) > work_limit:
+            if used + self.dp_cost(self.cells.shape[0] + 3 * np.count_nonzero(split)) > work_limit:
                 reason = "work"
                 break
             self._split(split)
@@ -566,7 +584,7 @@ class ChainRelaxation:
         slack = self._move_slack()
         worth = np.flatnonzero(split)
         split &= slack >= SLACK_SHARE * float(np.max(slack[split]))
-        fill = 0 if self.boxes_per_split is None else int(DP_WEIGHT * self.cells.shape[0] / self.boxes_per_split)
+        fill = 0 if self.boxes_per_split is None else int(self.dp_cost() / self.boxes_per_split)
         if np.count_nonzero(split) < fill:
             split[worth[np.argsort(-slack[worth], kind="stable")[:fill]]] = True
         per_round = max(MAX_SPLITS_PER_ROUND, int(SPLITS_PER_CELL * self.cells.shape[0]))
