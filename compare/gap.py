@@ -92,8 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"backends (default: {' '.join(DEFAULT_BACKENDS)}; global solves jtpo only)")
     p.add_argument("--starts", type=positive_int, default=DEFAULT_STARTS, help="NLP multi-start count per solve")
     p.add_argument("--work-limit", type=positive_int, default=DEFAULT_WORK_LIMIT, metavar="W",
-                   help="work units per case of the global backend (boxes bounded and chain cells; the first "
-                        "bound gets half): the same numbers on every machine")
+                   help="work units per case of the global backend (boxes bounded and the chain's programme; "
+                        "the first bound gets half): the same numbers on every machine")
     p.add_argument("--time-limit", type=positive_float, default=DEFAULT_TIME_LIMIT, metavar="S",
                    help="a time cap [s] per case of the certified bound and of the global backend (default: none); "
                         "where it binds, the results depend on the machine's speed")

@@ -16,7 +16,8 @@ for case in doc["cases"]:
         for r in case["rows"]:
             if r["aesr"] is not None:
                 values[f"{s['T']:g}/{float(s['L']):g}/{r['scheme']}/{r['backend']}"] = r["aesr"]
-# the command and commit are in the run's record beside the tables (run.json, not in git)
+# the command as the study records it (gap.json); the commit from the run's record beside
+# the tables (run.json, not in git), "unknown" without it
 run_file = src.with_name("run.json")
 run = json.loads(run_file.read_text()) if run_file.exists() else {}
 study = doc["study"]

@@ -154,7 +154,7 @@ class _Budget:
     """The run's work budget and its optional time cap.
 
     ``work_limit``: work units of the relaxation (the first bound's boxes, the chain's
-    boxes and DP cells, the budget-exact bound's boxes and knapsack entries);
+    boxes and DPs, the budget-exact bound's boxes and knapsack entries);
     ``time_limit`` [s] or None: the cap, with the longest single
     Ipopt refinement so far (under a cap, a new one starts only if that still fits)."""
 

@@ -24,7 +24,7 @@ def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajector
     assert_valid_solution(sol)
     assert sol.status == "max_iter" and sol.certificate.stopped_by == "work_limit"
     # the work spent, up to the round that would not fit in what was left
-    assert sol.upper_bound >= sol.aesr and sol.certificate.work >= 1_500_000
+    assert sol.upper_bound >= sol.aesr and sol.certificate.work >= 2_700_000
     assert 1.0 < sol.certificate.chain_lam < 1.08 and sol.certificate.lam > 2.0
 
 

@@ -249,7 +249,8 @@ def test_cells_pruned_at_the_target_keep_the_bound_above_designs_below_it(design
     # the chain prunes every cell whose best chain is below the target, which lies above
     # the incumbent; a design between the two (here the NLP's, with the incumbent set 5 %
     # below it) passes through pruned cells, and the bound must still be above it. Two
-    # threads (the DP's passes and the cells' values side by side) give the same bound.
+    # threads (the DP's passes and the cells' values side by side) give the same bound and
+    # the same work.
 
     s, sol = design42
     lam = design_lambda(s, sol.trajectory, lam_hi=lambda_ceiling(Slots.of(s, 1e-6)))
@@ -263,7 +264,8 @@ def test_cells_pruned_at_the_target_keep_the_bound_above_designs_below_it(design
     assert again.value >= sol.aesr
     if threads == 2:
         one = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=1e-3, threads=1)
-        assert one.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, work_limit=200_000_000).value == st.value
+        alone = one.refine(0.95 * sol.aesr, target=1.003 * sol.aesr, work_limit=200_000_000)
+        assert alone.value == st.value and alone.work == st.work   # the DP's visits counted per pass
 
 
 @pytest.mark.parametrize("value", [0, -1, 1.5, True])
@@ -455,10 +457,9 @@ def test_slots_made_idle_keep_every_trajectory_below_the_chain(weak121):
 
 def test_a_round_splits_at_least_the_cells_its_dp_costs_and_the_bound_holds(weak121):
     # every round after the first splits at least as many of the cells worth splitting as
-    # the boxes of its DP's work (at the last DP's work per cell) buy at the last round's
-    # boxes per split cell (or all of
-    # them, where fewer are worth it), within the round's budget; the bound still covers
-    # the NLP's design and trajectories around it
+    # a DP over the cells alive costs in boxes (at the last DP's work per cell and the
+    # last round's boxes per split cell), or all of them where fewer are worth it, within
+    # the round's budget; the bound still covers the NLP's design and trajectories around it
 
     s, sol, lam = weak121
     c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)

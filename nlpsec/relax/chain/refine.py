@@ -146,9 +146,10 @@ MIN_SIZE_FLOOR = 1e-4
 #: turn, a search visits hundreds of nodes per cell, and the DP costs as much as that).
 #: A run of the same work gives the same bound on every machine.
 DP_WEIGHT = 1
+#: Tree nodes visited by the DP's searches per work unit (see ``DP_WEIGHT``).
 VISITS_PER_UNIT = 45
-#: The DP's work per cell [work units] assumed until a DP has measured it (about what it
-#: costs where the cells do not crowd).
+#: The DP's work per cell [work units] assumed before a DP has measured it (it sizes the
+#: global backend's first call of the chain); each DP then sets it to its own.
 DP_PRIOR = 5.0
 #: Slots whose cells are all worth little leave the programme as idle slots (each adds its
 #: largest cell value as a constant) while those constants, beyond the first idle slots',
@@ -543,7 +544,7 @@ class ChainRelaxation:
             self.pruned += int(np.count_nonzero(dead))
             self._drop(dead)
             through = through[~dead]
-        self._dp = ChainDP(dp.total, through, dp.path)
+        self._dp = ChainDP(dp.total, through, dp.path, dp.visits)
         log.info("chain round %d: bound %.6f, incumbent %.6f, cells %d (pruned %d), boxes %d, DP %.2f s",
                  self.rounds, self.best_value, incumbent, self.cells.shape[0], self.pruned, self.boxes,
                  self.last_dp)
@@ -579,8 +580,9 @@ class ChainRelaxation:
         if np.count_nonzero(split) == 0:
             return None, "no split"
         # of those, only the cells that add most to a move's length (SLACK_SHARE), but at
-        # least as many as the next DP's work would value (the boxes per split cell of the
-        # last round), the largest first: a round's DP costs the same however few it splits
+        # least as many as a DP over the cells alive costs in boxes (at the last round's
+        # boxes per split cell), the largest first: a round's DP costs as much however few
+        # it splits
         slack = self._move_slack()
         worth = np.flatnonzero(split)
         split &= slack >= SLACK_SHARE * float(np.max(slack[split]))
