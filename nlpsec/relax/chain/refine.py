@@ -518,8 +518,43 @@ class ChainRelaxation:
             if used + self.dp_cost(self.cells.shape[0] + 3 * np.count_nonzero(split)) > work_limit:
                 reason = "work"
                 break
+            split = self._within(split, dp.through, horizon - used)
+            if split is None:
+                reason = "work"
+                break
             self._split(split)
         return self._state(t0, reason)
+
+    def _within(self, split: np.ndarray, through: np.ndarray, left: float) -> np.ndarray | None:
+        """The splits of ``split`` whose boxes and the DP after them fit in ``left`` work
+        units (the caller's work over all its calls), at the last round's boxes per split
+        cell and the last DP's work per cell, grown as the square root of the cells: all
+        of them, or as many of those with the best chains as fit, or None if not one fits.
+        Before the first split round, all of them."""
+        if self.boxes_per_split is None:
+            return split
+        cells = self.cells.shape[0]
+
+        def cost(k):   # k splits' boxes and the DP after them (up to 3 more cells each)
+            more = cells + 3 * k
+            # a search visits about sqrt(cells per slot) nodes along the edge of reach (a
+            # k-d tree's range search): the DP's work per cell grows so with the cells
+            return k * self.boxes_per_split + self.dp_cost(more) * math.sqrt(max(more / max(cells, 1), 1.0))
+
+        n = int(np.count_nonzero(split))
+        if cost(n) <= left:
+            return split
+        lo, hi = 0, n            # the most splits that fit: cost is increasing in k
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            lo, hi = (mid, hi) if cost(mid) <= left else (lo, mid - 1)
+        k = lo
+        if k < 1:
+            return None
+        idx = np.flatnonzero(split)
+        out = np.zeros_like(split)
+        out[idx[np.argsort(-through[idx], kind="stable")[:k]]] = True
+        return out
 
     def _round(self, incumbent: float, thr_prune: float) -> ChainDP:
         """One round's DP (or the last one, when it still stands), the bound it gives,
