@@ -491,6 +491,20 @@ def test_a_round_splits_at_least_the_cells_its_dp_costs_and_the_bound_holds(weak
     assert np.all(_lagrangian_values(s, lam, trajs) <= state.value)
 
 
+@pytest.mark.parametrize("limit", [1_000_000, 3_000_000, 6_000_000])
+def test_the_chain_keeps_near_its_work_limit(weak121, limit):
+    # a round keeps only the splits that fit, with the DP after them, in the work left
+    # (estimated from the last round's boxes per split and DP work per cell): the chain
+    # ends within a tenth of its limit (a round that ignored its splits' boxes passed a
+    # 3M limit by a fifth here), and uses most of it
+
+    s, sol, lam = weak121
+    c = ChainRelaxation(s, lam, along=sol.trajectory, cell_rtol=2.5e-4)
+    state = c.refine(0.99 * sol.aesr, target=1.003 * sol.aesr, work_limit=limit)
+    assert state.reason == "work" and 0.8 * limit <= state.work <= 1.1 * limit
+    assert state.value >= sol.aesr
+
+
 def test_cells_bisect_the_power_alone_at_high_snr_and_bound_every_trajectory(weak121):
     # Bob and Eve close together and far from the route, xi0 70 dB: the first-order box
     # bound loses many times what the second-order one does, so every slot's cells bisect
