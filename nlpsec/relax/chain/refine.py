@@ -19,9 +19,11 @@ against the others adds little to any move, and splitting it lowers no chain). A
 costs a DP over every cell alive, so it splits at least as many cells as the boxes of
 that DP's work buy (at the boxes per split cell of the round before), the largest of
 the cells worth splitting first: late in a run, where a few large cells would set the
-share, rounds would otherwise split a few cells each and spend the work on DPs. In
-frames along the motion (:class:`nlpsec.relax.chain.cells.Frames`) a cell is split across
-the axis that adds more slack. Each round's value is a valid bound; the smallest is kept.
+share, rounds would otherwise split a few cells each and spend the work on DPs. Near the
+end of the work the caller gives (``horizon``), a round keeps only the splits, those with
+the best chains first, that fit with the DP after them. In frames along the motion
+(:class:`nlpsec.relax.chain.cells.Frames`) a cell is split across the axis that adds
+more slack. Each round's value is a valid bound; the smallest is kept.
 
 Idle slots: a slot whose cells are all worth at most ``IDLE_VALUE`` (no positive rate
 anywhere in its set, as for most slots of a short flight) leaves the programme: its
