@@ -55,8 +55,8 @@ class Certificate:
     chain_rounds, chain_cells : int
         Rounds of the chain's DP and cells alive at the end.
     boxes : int
-        Boxes examined by the first bound's and the chain's branch and bounds (the
-        budget-exact bound's are in ``work``).
+        Boxes examined by all the run's branch and bounds: the first bound's, the
+        chain's and the budget-exact bound's.
     work : int
         Work units spent (:mod:`nlpsec.backends.globalopt`).
     candidates : int

@@ -597,7 +597,8 @@ def solve(
         # budget-exact bound, where the budget's dual is what is open
         energy = _energy(run, feas_tol, energy, share=1.0)
     value = energy.best_value if energy is not None else math.inf
-    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if math.isfinite(value) else None)
+    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if math.isfinite(value) else None,
+                   energy.boxes if energy is not None else 0)
 
 
 def _stopped_by(run: _Run, state) -> str:
@@ -612,13 +613,13 @@ def _stopped_by(run: _Run, state) -> str:
 
 
 def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: float,
-            energy: float | None = None) -> Solution:
+            energy: float | None = None, energy_boxes: int = 0) -> Solution:
     """The best candidate as a Solution, with its certificate."""
     scenario, bound, ub = run.scenario, run.bound, run.ub
     tol, atol = run.opts["tol"], run.opts["atol"]
     best = run.pool.best
     value = best.aesr
-    boxes = bound.boxes + (state.boxes if state is not None else 0)
+    boxes = bound.boxes + (state.boxes if state is not None else 0) + energy_boxes
     common = dict(first_bound=bound.value, first_bound_status=bound.status, lam=bound.lam, chain_lam=chain_lam,
                   energy_bound=energy,
                   chain_rounds=state.rounds if state else 0, chain_cells=state.cells if state else 0,

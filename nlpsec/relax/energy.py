@@ -192,6 +192,7 @@ class EnergyRefinement:
         self.grid = START_BINS * 4**LEVELS
         self.delta = s.p_max / self.grid
         self.work = 0
+        self.boxes = 0                   # boxes its bins' branch and bounds examined
         self.rounds = 0
         self.pruned_max = -math.inf      # largest assignment total through a pruned bin (sum units)
         self.best_value = math.inf
@@ -207,6 +208,7 @@ class EnergyRefinement:
         bb = branch_and_bound(self.s, 0.0, slot, rtol=self.rtol, atol=self.atol, max_boxes=4_000_000,
                               max_rounds=400, g_prange=(lo, hi), box_budget=box_budget, deadline=deadline)
         self.work += bb.boxes
+        self.boxes += bb.boxes
         up = np.where(np.isnan(bb.upper), np.inf, bb.upper)
         return np.minimum(np.maximum(up, 0.0), parent)
 

@@ -212,3 +212,34 @@ def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(mo
         solve(Scenario.paper(T=30.0), backend="global", bound=b)
     with pytest.raises(ValueError, match="bound must be"):
         solve(s, backend="global", bound=b.value)
+
+
+def test_the_certificate_counts_the_boxes_of_every_branch_and_bound(monkeypatch):
+    # a weak link whose gap is the budget's own dual gap: the budget-exact bound runs
+    # beside the first bound and the chain, and each one's boxes are in the count
+    from nlpsec.relax.energy import EnergyRefinement
+
+    made = {"chain": [], "energy": []}
+
+    class Chain(globalopt.ChainRelaxation):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            made["chain"].append(self)
+
+    class Energy(EnergyRefinement):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            made["energy"].append(self)
+
+    monkeypatch.setattr(globalopt, "ChainRelaxation", Chain)
+    monkeypatch.setattr(globalopt, "EnergyRefinement", Energy)
+    s = Scenario.paper(T=24, dt=2, L=100, H=200, v_max=30, p_max_dbm=30, p_avg_dbm=20, xi0_db=50,
+                       eps_bob=4.1725e-7, eps_eve=1.799e-3, bob=(-75.0, 111.8), eve=(327.7, -398.3),
+                       q_start=(153.5, 54.3), q_end=(-198.4, 11.1))
+    first = upper_bound(s, pivot_evals=0)
+    sol = solve(s, backend="global", workers=1, starts=4, bound=first)
+    assert_valid_solution(sol)
+    energy = sum(e.boxes for e in made["energy"])
+    assert sol.certificate.energy_bound is not None and energy > 0
+    assert sol.certificate.boxes == first.boxes + sum(c.boxes for c in made["chain"]) + energy
+    assert sol.certificate.work >= sol.certificate.boxes
