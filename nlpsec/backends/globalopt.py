@@ -80,7 +80,7 @@ __all__ = ["solve", "Candidate", "CandidatePool", "fitted_design"]
 log = logging.getLogger(__name__)
 
 #: Work units [boxes and the chain's DPs, :data:`nlpsec.relax.chain.refine.DP_WEIGHT`] of a run
-#: by default: about the relaxation's work that a 2-core machine does in a minute.
+#: by default: about the relaxation's work of a minute or two on a 2-core machine.
 WORK_LIMIT = 100_000_000
 #: Memory [bytes] the chain relaxation's cells may take by default.
 MEMORY_LIMIT = 2 * 1024**3
