@@ -40,7 +40,7 @@ import numpy as np
 
 from ..knapsack import add_slot, max_plus
 from .bnb import branch_and_bound
-from .chain.refine import STALL_MARGIN, stalled
+from .progress import STALL_MARGIN, stalled
 from .slots import REL, Slots
 
 __all__ = ["EnergyBound", "EnergyRefinement", "EnergyState", "energy_bound", "first_table_bytes"]
@@ -274,7 +274,7 @@ class EnergyRefinement:
         rate of its last :data:`STALL_ROUNDS` rounds, this one would need more than
         :data:`USEFUL_ROUNDS` more to get below it, or, at its rate per work unit over the
         last half of its rounds, more than ``STALL_MARGIN`` times the work left
-        (:func:`nlpsec.relax.chain.refine.stalled`, as for the chain): its rounds grow
+        (:func:`nlpsec.relax.progress.stalled`, as for the chain): its rounds grow
         costlier as the bins get finer, so a few can take the whole limit. ``deadline``: a
         ``time.perf_counter()`` value at which the call stops ("time"; the new bins'
         branch and bounds stop there too, their values valid, looser): a cap whose

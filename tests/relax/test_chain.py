@@ -15,7 +15,8 @@ from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
 from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 from nlpsec.primal import project_path
 from nlpsec.relax import ChainRelaxation, design_lambda, lambda_ceiling
-from nlpsec.relax.chain import IDLE_VALUE, stalled
+from nlpsec.relax.chain import IDLE_VALUE
+from nlpsec.relax.progress import stalled
 from nlpsec.relax.chain import refine as chain_refine
 from nlpsec.relax.chain.cells import shrink_to_set
 from nlpsec.relax.chain.compat import max_compatible

@@ -27,6 +27,6 @@ where the best chains go; each round's value is a valid bound.
 
 from .cells import Frames
 from .programme import IDLE_VALUE
-from .refine import MAX_CELLS, ChainRelaxation, ChainState, stalled
+from .refine import MAX_CELLS, ChainRelaxation, ChainState
 
-__all__ = ["ChainRelaxation", "ChainState", "Frames", "IDLE_VALUE", "MAX_CELLS", "stalled"]
+__all__ = ["ChainRelaxation", "ChainState", "Frames", "IDLE_VALUE", "MAX_CELLS"]

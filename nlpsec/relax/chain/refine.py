@@ -75,6 +75,7 @@ from ...scenario import Scenario
 from ..bnb import branch_and_bound
 from ..kernels import box_bound_first, box_bound_second
 from ..lagrangian import rate_grid
+from ..progress import STALL_MARGIN, stalled
 from ..slots import REL, Slots
 from ..threads import side_by_side
 from .cells import Frames, initial_cells, shrink_to_set
@@ -167,10 +168,6 @@ BYTES_PER_CELL = 512
 #: Work units the chain spends (over all calls) before :func:`stalled` may stop it: its
 #: first rounds are not a rate.
 STALL_AFTER = 7_500_000
-#: The chain stops for stalling only when, at its current rate, it would need this many
-#: times the work left to get below the known bound: its progress comes in steps (a
-#: round that prunes many cells after several that split), so a slow stretch is no proof.
-STALL_MARGIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -697,18 +694,3 @@ class ChainRelaxation:
         self._skip_zero_cells()
         self._idle_slots()
 
-
-def stalled(history: list[tuple[float, float]], goal: float, left: float) -> bool:
-    """True when the bound, still above ``goal``, would not reach it within ``left`` (of
-    the history's first coordinate: work units, or seconds) at the rate of the last half
-    of the rounds (at least 3 rounds in); ``history``: (work or time, bound) per round."""
-    if len(history) < 3:
-        return False
-    t1, v1 = history[-1]
-    if not math.isfinite(v1) or v1 <= goal:
-        return False
-    t0, v0 = history[len(history) // 2 - 1]
-    if not math.isfinite(v0) or t1 <= t0:
-        return False
-    rate = (v0 - v1) / (t1 - t0)      # bound decrease per unit
-    return rate <= 0 or (v1 - goal) / rate > left
