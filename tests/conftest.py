@@ -48,6 +48,12 @@ CLOSE58 = dict(T=58.0, dt=1.0, H=100.0, v_max=10.0, p_max_dbm=30.0, p_avg_dbm=24
 WEAK121 = dict(T=121, dt=1, L=math.inf, H=100, v_max=5, p_max_dbm=20, p_avg_dbm=14, xi0_db=50,
                eps_bob=1.1822e-4, eps_eve=6.7463e-3, bob=(215.7, 33.9), eve=(353.7, -396.6),
                q_start=(242.2, -344.4), q_end=(-119.4, -79.2))
+# a weak link whose gap is partly the budget's own dual gap (the whole-scenario sample's
+# geometry 27): slots 56-64 of 85 transmit, and the global backend runs the budget-exact
+# bound beside the chain
+DUAL85 = dict(T=170.0, dt=2.0, H=50.0, v_max=5.0, p_max_dbm=30.0, p_avg_dbm=20.1, xi0_db=50.0, L=400.0,
+              eps_bob=1.449e-6, eps_eve=0.1148, bob=(9.2, -323.7), eve=(-342.2, 290.9),
+              q_start=(418.7, 388.0), q_end=(534.1, -294.4))
 
 
 # ---- results computed once per test run ---------------------------------------------

@@ -80,7 +80,8 @@ __all__ = ["solve", "Candidate", "CandidatePool", "fitted_design"]
 log = logging.getLogger(__name__)
 
 #: Work units [boxes and the chain's DPs, :data:`nlpsec.relax.chain.refine.DP_WEIGHT`] of a run
-#: by default: about the relaxation's work of a minute or two on a 2-core machine.
+#: by default. The time they take depends on the machine and the scenario:
+#: ``python benchmarks/bench_global.py`` measures it on hard cases.
 WORK_LIMIT = 100_000_000
 #: Memory [bytes] the chain relaxation's cells may take by default.
 MEMORY_LIMIT = 2 * 1024**3
@@ -208,6 +209,9 @@ class _Run:
     pool: CandidatePool
     bound: Bound
     ub: float
+    #: boxes examined by the chain's and the budget-exact bound's branch and bounds
+    chain_boxes: int = 0
+    energy_boxes: int = 0
 
     def closed(self) -> bool:   # a failed (infinite) bound never closes the gap
         tol, atol = self.opts["tol"], self.opts["atol"]
@@ -417,6 +421,7 @@ def _energy(run: _Run, feas_tol: float, refinement: EnergyRefinement | None = No
             return None
         refinement = EnergyRefinement(s, box_budget=left, deadline=cap)
         budget.spent += refinement.work           # its first bins
+        run.energy_boxes = refinement.boxes
         left -= refinement.work
     w0 = refinement.work
     inc = run.pool.value
@@ -424,6 +429,7 @@ def _energy(run: _Run, feas_tol: float, refinement: EnergyRefinement | None = No
     state = refinement.refine(inc, target=max(inc / (1.0 - tol), inc + atol) * (1 - 1e-9),
                               work_limit=max(left, 0), useful_below=run.ub, deadline=cap)
     budget.spent += refinement.work - w0
+    run.energy_boxes = refinement.boxes
     budget.timed_out |= state.reason == "time"
     log.info("global: budget-exact bound %.6f (%d bins, %s)", state.value, state.bins, state.reason)
     run.ub = min(run.ub, state.value)
@@ -473,6 +479,7 @@ def _chain(run: _Run, workers, feas_tol: float):
                             deadline=cap, along=q0 if inc0 > 0 else None,
                             threads=2 if workers != 1 and default_workers() >= 2 else 1)
     budget.spent = spent0 + chain.work
+    run.chain_boxes = chain.boxes               # its first cells'
     seeded, state = None, None   # the chain path last given to Ipopt
     last = None                  # the chain's bound after its last call
     while not run.closed():
@@ -489,6 +496,7 @@ def _chain(run: _Run, workers, feas_tol: float):
                                                       6 * chain.dp_cost())),
                              deadline=cap)
         budget.spent = spent0 + chain.work
+        run.chain_boxes = chain.boxes
         budget.timed_out |= state.reason == "time"
         run.ub = min(run.ub, state.value)
         log.info("global: chain bound %.6f, incumbent %.6f, cells %d (%s)", run.ub, inc, state.cells, state.reason)
@@ -597,8 +605,7 @@ def solve(
         # budget-exact bound, where the budget's dual is what is open
         energy = _energy(run, feas_tol, energy, share=1.0)
     value = energy.best_value if energy is not None else math.inf
-    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if math.isfinite(value) else None,
-                   energy.boxes if energy is not None else 0)
+    return _result(run, nlp_sol, chain_lam, state, feas_tol, value if math.isfinite(value) else None)
 
 
 def _stopped_by(run: _Run, state) -> str:
@@ -613,13 +620,13 @@ def _stopped_by(run: _Run, state) -> str:
 
 
 def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: float,
-            energy: float | None = None, energy_boxes: int = 0) -> Solution:
+            energy: float | None = None) -> Solution:
     """The best candidate as a Solution, with its certificate."""
     scenario, bound, ub = run.scenario, run.bound, run.ub
     tol, atol = run.opts["tol"], run.opts["atol"]
     best = run.pool.best
     value = best.aesr
-    boxes = bound.boxes + (state.boxes if state is not None else 0) + energy_boxes
+    boxes = bound.boxes + run.chain_boxes + run.energy_boxes
     common = dict(first_bound=bound.value, first_bound_status=bound.status, lam=bound.lam, chain_lam=chain_lam,
                   energy_bound=energy,
                   chain_rounds=state.rounds if state else 0, chain_cells=state.cells if state else 0,

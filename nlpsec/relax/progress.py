@@ -15,7 +15,8 @@ __all__ = ["STALL_MARGIN", "stalled"]
 
 #: A refinement stops for stalling only when, at its current rate, it would need this many
 #: times the work left to get below the known bound: its progress comes in steps (a
-#: round that prunes many cells after several that split), so a slow stretch is no proof.
+#: round that prunes many cells or bins after several that split), so a slow stretch is
+#: no proof.
 STALL_MARGIN = 2.0
 
 

@@ -8,11 +8,12 @@ import math
 
 import numpy as np
 import pytest
-from conftest import HIDDEN87, TURN67, WEAK121, assert_valid_solution, bound_of
+from conftest import DUAL85, HIDDEN87, TURN67, WEAK121, assert_valid_solution, bound_of
 
 from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
 from nlpsec.backends import globalopt
 from nlpsec.primal import via_point_design
+from nlpsec.relax.energy import EnergyRefinement
 
 
 def test_the_global_backend_runs_its_chain_at_the_lambda_of_the_fitted_trajectories():
@@ -214,11 +215,10 @@ def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(mo
         solve(s, backend="global", bound=b.value)
 
 
-def test_the_certificate_counts_the_boxes_of_every_branch_and_bound(monkeypatch):
-    # a weak link whose gap is the budget's own dual gap: the budget-exact bound runs
-    # beside the first bound and the chain, and each one's boxes are in the count
-    from nlpsec.relax.energy import EnergyRefinement
 
+def test_the_certificate_counts_the_boxes_of_every_branch_and_bound(monkeypatch):
+    # a weak link where the first bound, the chain and the budget-exact bound all run
+    # within a small work budget: the certificate's count is the sum of the three
     made = {"chain": [], "energy": []}
 
     class Chain(globalopt.ChainRelaxation):
@@ -233,13 +233,11 @@ def test_the_certificate_counts_the_boxes_of_every_branch_and_bound(monkeypatch)
 
     monkeypatch.setattr(globalopt, "ChainRelaxation", Chain)
     monkeypatch.setattr(globalopt, "EnergyRefinement", Energy)
-    s = Scenario.paper(T=24, dt=2, L=100, H=200, v_max=30, p_max_dbm=30, p_avg_dbm=20, xi0_db=50,
-                       eps_bob=4.1725e-7, eps_eve=1.799e-3, bob=(-75.0, 111.8), eve=(327.7, -398.3),
-                       q_start=(153.5, 54.3), q_end=(-198.4, 11.1))
-    first = upper_bound(s, pivot_evals=0)
-    sol = solve(s, backend="global", workers=1, starts=4, bound=first)
+    s = Scenario.paper(**DUAL85)
+    first = upper_bound(s, pivot_evals=0, work_limit=2_000_000)
+    sol = solve(s, backend="global", workers=1, starts=4, bound=first, work_limit=4_000_000)
     assert_valid_solution(sol)
-    energy = sum(e.boxes for e in made["energy"])
-    assert sol.certificate.energy_bound is not None and energy > 0
-    assert sol.certificate.boxes == first.boxes + sum(c.boxes for c in made["chain"]) + energy
+    chain, energy = (sum(x.boxes for x in made[k]) for k in ("chain", "energy"))
+    assert chain > 0 and energy > 0 and sol.certificate.energy_bound is not None
+    assert sol.certificate.boxes == first.boxes + chain + energy
     assert sol.certificate.work >= sol.certificate.boxes

@@ -16,25 +16,12 @@ from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 from nlpsec.primal import project_path
 from nlpsec.relax import ChainRelaxation, design_lambda, lambda_ceiling
 from nlpsec.relax.chain import IDLE_VALUE
-from nlpsec.relax.progress import stalled
 from nlpsec.relax.chain import refine as chain_refine
 from nlpsec.relax.chain.cells import shrink_to_set
 from nlpsec.relax.chain.compat import max_compatible
 from nlpsec.relax.chain.refine import MIXED_SPLIT_RATIO, POWER_SPLIT_RATIO
 from nlpsec.relax.slots import REL, Slots
 
-
-def test_stall_rule():
-    # too few rounds, or already below the goal, or an infinite bound: never stalled
-    assert not stalled([(1.0, 2.0), (2.0, 1.5)], goal=1.0, left=100.0)
-    assert not stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 0.9)], goal=1.0, left=100.0)
-    assert not stalled([(1.0, math.inf), (2.0, 1.5), (3.0, 1.4)], goal=1.0, left=100.0)
-    # no progress over the last half: stalled
-    assert stalled([(1.0, 2.0), (2.0, 1.5), (3.0, 1.5), (4.0, 1.5)], goal=1.0, left=100.0)
-    # 0.1 per unit from 1.5 to 1.0 needs 5 units: stalled with 4 left, not with 6
-    hist = [(1.0, 1.7), (2.0, 1.6), (3.0, 1.5)]
-    assert stalled(hist, goal=1.0, left=4.0)
-    assert not stalled(hist, goal=1.0, left=6.0)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -165,7 +165,8 @@ MAX_CELLS = 1_000_000
 #: Memory a cell alive costs, generously [bytes]: its box, slot, value and chain values,
 #: and its share of the k-d trees and temporaries of the DP.
 BYTES_PER_CELL = 512
-#: Work units the chain spends (over all calls) before :func:`stalled` may stop it: its
+#: Work units the chain spends (over all calls) before
+#: :func:`~nlpsec.relax.progress.stalled` may stop it: its
 #: first rounds are not a rate.
 STALL_AFTER = 7_500_000
 
