@@ -348,7 +348,12 @@ def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, stop, work: _Work
         lam = 0.5 * (a + b)
         # the bisection only approaches 0; where no slot gains from any power the
         # minimiser is λ = 0 itself (then the bound is 0 up to the tolerances)
-        certify(0.0, coarse)
+        zero = certify(0.0, coarse)[0]
+        if a == 0.0 and (b, coarse) in evals and zero <= evals[b, coarse][0]:
+            # every λ tried left power unspent, and λ = 0 bounds no worse than the
+            # smallest of them: where the budget barely binds the dual is steep near 0,
+            # and the bisection's midpoint, half of that λ, would be certified instead
+            lam = 0.0
     certify(lam, opts.rtol)
     return evals
 

@@ -15,7 +15,7 @@ from nlpsec import Scenario, aesr, check_feasible, solve, upper_bound
 from nlpsec.model import dispersion_coefficients, distances_sq, rate_bracket
 from nlpsec.relax import BOUND_STATUSES
 
-# The values below were measured with this package (see nlpsec.bound); a different
+# The values below were measured with this package (see nlpsec.relax.dual); a different
 # platform may prune a box in another round, which moves the bound by at most the
 # branch-and-bound tolerance: 2e-5 relative per slot, 2e-4 for the pivot cells (T = 42 s
 # uses them), so 3e-4 relative here.
@@ -167,3 +167,14 @@ def test_designs_at_the_feasibility_tolerance_stay_below_the_bound():
     P = np.minimum(sol.power * (1 + 0.9 * tol), s.p_max * (1 + 0.9 * tol))
     assert check_feasible(s, sol.trajectory, P).ok
     assert aesr(s, sol.trajectory, P) <= b.value
+
+
+def test_a_budget_that_never_binds_is_certified_at_lambda_zero():
+    # P_bar = P_max: every λ > 0 leaves power unspent, so the bisection only halves towards
+    # 0; the dual is smallest at λ = 0, and that is where the fine tolerance goes
+    s = Scenario.paper(T=42.0, L=400.0, p_avg_dbm=20.0)
+    b = upper_bound(s, pivot_evals=0)
+    assert b.status == "optimal" and b.lam == 0.0
+    assert b.value <= upper_bound(s, lam=1e-3, pivot_evals=0).value
+    d = solve(s, backend="nlp", starts=2, workers=1)
+    assert check_feasible(s, d.trajectory, d.power).ok and b.value >= d.aesr
