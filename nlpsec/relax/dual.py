@@ -5,7 +5,8 @@
 2. The Lagrangian dual of the average-power budget (3a) (:mod:`nlpsec.relax.lagrangian`):
    the bound (1 - eps_b) [λ P_bar + mean_n g_n(λ)] is convex in λ and minimised here by
    bisection on the sign of a subgradient, P_bar - mean_n P_n(λ), using coarse branch and
-   bounds; the final λ is certified at the fine tolerance. Every λ tried is a valid
+   bounds; the final λ (the bisection's, or 0 where every λ tried left power unspent
+   and 0 bounds no worse) is certified at the fine tolerance. Every λ tried is a valid
    bound and the smallest is kept, so the search only affects tightness, never validity.
 3. Per-slot branch and bound for g_n(λ) (:mod:`nlpsec.relax.bnb`).
 4. The pivot search for short flights (:mod:`nlpsec.relax.pivot`), and the zero
