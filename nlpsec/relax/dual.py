@@ -5,8 +5,9 @@
 2. The Lagrangian dual of the average-power budget (3a) (:mod:`nlpsec.relax.lagrangian`):
    the bound (1 - eps_b) [λ P_bar + mean_n g_n(λ)] is convex in λ and minimised here by
    bisection on the sign of a subgradient, P_bar - mean_n P_n(λ), using coarse branch and
-   bounds; the final λ (the bisection's, or 0 where every λ tried left power unspent
-   and 0 bounds no worse) is certified at the fine tolerance. Every λ tried is a valid
+   bounds; the final λ (the bisection's, or 0 where the slots' best powers at 0 fit
+   the budget, or where every λ tried left power unspent and 0 bounds no worse) is
+   certified at the fine tolerance. Every λ tried is a valid
    bound and the smallest is kept, so the search only affects tightness, never validity.
 3. Per-slot branch and bound for g_n(λ) (:mod:`nlpsec.relax.bnb`).
 4. The pivot search for short flights (:mod:`nlpsec.relax.pivot`), and the zero
@@ -333,6 +334,10 @@ def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, stop, work: _Work
         return evals[l, tol]
 
     lam = opts.lam
+    if lam is None and opts.lam_iters and not stop() and _budget_slack(s, certify(0.0, coarse)[1]) >= 0.0:
+        # the slots' best powers at λ = 0 fit the budget: a subgradient of the dual there
+        # is >= 0, so its minimum is at λ = 0 (a bisection would only halve towards it)
+        lam = 0.0
     if lam is None:
         # bisection on the sign of a subgradient of the convex dual, P_bar - mean P_n(λ),
         # with P_n(λ) the power of each slot's best point; each step is a valid bound
@@ -341,8 +346,7 @@ def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, stop, work: _Work
             if stop():
                 break   # every λ tried is a valid bound: stopping early costs tightness only
             mid = 0.5 * (a + b)
-            arg_p = certify(mid, coarse)[1].arg_p
-            if s.p_avg - float(np.mean(arg_p)) > 0.0:
+            if _budget_slack(s, certify(mid, coarse)[1]) > 0.0:
                 b = mid
             else:
                 a = mid
@@ -357,6 +361,12 @@ def _lambda_search(s: Slots, opts: BoundOptions, limits: dict, stop, work: _Work
             lam = 0.0
     certify(lam, opts.rtol)
     return evals
+
+
+def _budget_slack(s: Slots, bb: BnBResult) -> float:
+    """P_bar - mean_n P_n [W], P_n the power of slot n's best point in ``bb``: a
+    subgradient of the dual at ``bb``'s λ, whose sign steers the λ search."""
+    return s.p_avg - float(np.mean(bb.arg_p))
 
 
 def _status(value: float, out_of_time: bool, out_of_work: bool, closed: bool, opts: BoundOptions, n_lam: int,

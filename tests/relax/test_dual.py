@@ -170,11 +170,11 @@ def test_designs_at_the_feasibility_tolerance_stay_below_the_bound():
 
 
 def test_a_budget_that_never_binds_is_certified_at_lambda_zero():
-    # P_bar = P_max: every λ > 0 leaves power unspent, so the bisection only halves towards
-    # 0; the dual is smallest at λ = 0, and that is where the fine tolerance goes
+    # P_bar = P_max: the slots' best powers at λ = 0 fit the budget, so the dual is
+    # smallest there; the search certifies λ = 0 and no other
     s = Scenario.paper(T=42.0, L=400.0, p_avg_dbm=20.0)
     b = upper_bound(s, pivot_evals=0)
-    assert b.status == "optimal" and b.lam == 0.0
+    assert b.status == "optimal" and b.lam == 0.0 and b.lam_tried == (0.0,)
     assert b.value <= upper_bound(s, lam=1e-3, pivot_evals=0).value
     d = solve(s, backend="nlp", starts=2, workers=1)
     assert check_feasible(s, d.trajectory, d.power).ok and b.value >= d.aesr
