@@ -215,7 +215,6 @@ def test_global_starts_from_a_given_bound_and_rejects_one_of_another_scenario(mo
         solve(s, backend="global", bound=b.value)
 
 
-
 def test_the_certificate_counts_the_boxes_of_every_branch_and_bound(monkeypatch):
     # a weak link where the first bound, the chain and the budget-exact bound all run
     # within a small work budget: the certificate's count is the sum of the three

@@ -23,7 +23,6 @@ from nlpsec.relax.chain.refine import MIXED_SPLIT_RATIO, POWER_SPLIT_RATIO
 from nlpsec.relax.slots import REL, Slots
 
 
-
 @pytest.mark.parametrize("seed", range(3))
 def test_shrunk_cells_keep_every_point_of_the_reachable_set(seed):
 
