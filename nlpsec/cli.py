@@ -25,7 +25,7 @@ import sys
 
 from . import SCHEMES, solve
 from .backends import BACKENDS
-from .scenario import EPS_MAX, Scenario
+from .scenario import EPS_MAX, L_MIN, P_MAX_DBM_RANGE, XI0_DB_RANGE, Scenario
 
 __all__ = ["main", "build_parser", "OneLineParser", "HelpFormatter", "configure_logging",
            "parse_blocklength", "positive_int", "nonneg_int", "positive_float", "read_scenario_file",
@@ -146,9 +146,12 @@ SCENARIO_OPTIONS = {
 }
 _HELP = {
     "T": "flight period T [s]", "dt": "slot length [s]; T / dt must be an integer >= 2",
-    "L": "blocklength [channel uses], or inf", "H": "flight altitude H [m]", "v_max": "maximum speed [m/s]",
-    "p_max_dbm": "peak power P_max [dBm]", "p_avg_dbm": "average power P_bar [dBm] (default: P_max / 2)",
-    "xi0_db": "reference SNR xi0 [dB re 1/W]", "eps_bob": f"decoding error probability at Bob, in (0, {EPS_MAX:g})",
+    "L": f"blocklength [channel uses], >= {L_MIN:g}, or inf", "H": "flight altitude H [m]",
+    "v_max": "maximum speed [m/s]",
+    "p_max_dbm": "peak power P_max [dBm], in [{:g}, {:g}]".format(*P_MAX_DBM_RANGE),
+    "p_avg_dbm": "average power P_bar [dBm] (default: P_max / 2)",
+    "xi0_db": "reference SNR xi0 [dB re 1/W], in [{:g}, {:g}]".format(*XI0_DB_RANGE),
+    "eps_bob": f"decoding error probability at Bob, in (0, {EPS_MAX:g})",
     "eps_eve": f"information leakage at Eve, in (0, {EPS_MAX:g})", "bob": "Bob's position [m]",
     "eve": "Eve's position [m]", "q_start": "UAV start position [m]", "q_end": "UAV end position [m]",
 }

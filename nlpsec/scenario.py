@@ -36,8 +36,15 @@ __all__ = ["Scenario", "InfeasibleScenarioError"]
 _N_TOL = 1e-9
 #: eps_bob and eps_eve lie in (0, EPS_MAX). Eq. (4) is the normal approximation for small
 #: error probabilities; with eps < 1/2, Q^-1(eps) > 0, so the dispersion terms only
-#: subtract, which :mod:`nlpsec.bound` relies on.
+#: subtract, which :mod:`nlpsec.relax` relies on.
 EPS_MAX = 0.5
+#: p_max_dbm lies in this range [dBm] (1 µW to 1 kW): every UAV transmitter, with room.
+P_MAX_DBM_RANGE = (-30.0, 60.0)
+#: xi0_db lies in this range [dB re 1/W]: the reference channel gain at 1 m over the noise
+#: power, tens of dB for any radio link (the paper's 60 dB, the sampler's 50 to 70 dB).
+XI0_DB_RANGE = (0.0, 150.0)
+#: L is at least this [channel uses] (a block of one channel use), or math.inf.
+L_MIN = 1.0
 
 
 class InfeasibleScenarioError(ValueError):
@@ -86,14 +93,15 @@ class Scenario:
     v_max : float
         Maximum UAV speed [m/s], > 0.
     p_max_dbm : float
-        Peak transmit power P_max [dBm], finite.
+        Peak transmit power P_max [dBm], in [-30, 60] (:data:`P_MAX_DBM_RANGE`).
     p_avg_dbm : float or None
         Average-power budget P_bar [dBm], at most ``p_max_dbm``; ``None`` means
         exactly P_max / 2 (the paper's choice).
     xi0_db : float
-        Reference SNR xi_0 = zeta_0 / sigma^2 [dB re 1/W]: SNR = xi0 * P / d^2.
+        Reference SNR xi_0 = zeta_0 / sigma^2 [dB re 1/W]: SNR = xi0 * P / d^2; in [0, 150]
+        (:data:`XI0_DB_RANGE`).
     L : float
-        Blocklength [channel uses], > 0; ``math.inf`` drops the dispersion terms.
+        Blocklength [channel uses], >= 1; ``math.inf`` drops the dispersion terms.
     eps_bob, eps_eve : float
         Decoding error probability at Bob and leakage at Eve, each in (0, 0.5): the
         normal approximation of eq. (4) is meant for small error probabilities.
@@ -125,8 +133,11 @@ class Scenario:
             if value <= 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
             put(name, value)
-        put("p_max_dbm", _check_real("p_max_dbm", self.p_max_dbm))
-        put("xi0_db", _check_real("xi0_db", self.xi0_db))
+        for name, (lo, hi), unit in (("p_max_dbm", P_MAX_DBM_RANGE, "dBm"), ("xi0_db", XI0_DB_RANGE, "dB")):
+            value = _check_real(name, getattr(self, name))
+            if not lo <= value <= hi:
+                raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {unit}, got {value!r}")
+            put(name, value)
         if self.p_avg_dbm is not None:
             p_avg_dbm = _check_real("p_avg_dbm", self.p_avg_dbm)
             if p_avg_dbm > self.p_max_dbm:
@@ -135,8 +146,8 @@ class Scenario:
                 )
             put("p_avg_dbm", p_avg_dbm)
         L = _check_real("L", self.L, allow_inf=True)
-        if not L > 0:
-            raise ValueError(f"L must be > 0 (or math.inf), got {L!r}")
+        if not L >= L_MIN:
+            raise ValueError(f"L must be >= {L_MIN:g} channel uses (or math.inf), got {L!r}")
         put("L", L)
         for name in ("eps_bob", "eps_eve"):
             value = _check_real(name, getattr(self, name))
@@ -227,8 +238,10 @@ class Scenario:
         return cls(**data)
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as JSON text (the format of ``--scenario FILE.json``)."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> "Scenario":
+        """Inverse of :meth:`to_json`; unknown keys are an error."""
         return cls.from_dict(json.loads(text))
