@@ -19,7 +19,7 @@ from nlpsec import SCHEMES, Scenario, solve
 from nlpsec.backends.globalopt import BOUND_SHARE, WORK_LIMIT
 from nlpsec.parallel import TaskError, iter_tasks
 
-from .records import BoundRecord, Row, case_record, fmt_L
+from .records import BoundRecord, Row, case_bound, case_record, fmt_L
 from .sampler import random_geometries
 
 log = logging.getLogger("compare.gap")
@@ -298,14 +298,15 @@ def dask_cases(client, tasks: list[Task], no_worker_grace: float | None = None):
 
 
 def case_line(case: dict) -> str:
-    """One line for a finished case: its scenario, each row's AESR, the bound."""
+    """One line for a finished case: its scenario, each row's AESR, and the bound of the
+    tables (``gap.md``): the smaller of nlpsec.upper_bound's and the global backend's."""
     s = case["scenario"]
     where = f"T = {s['T']:g} s, L = {fmt_L(float(s['L']))}"
     if case["key"][0] == "geometry":
         where = f"geometry {case['key'][1]}: bob ({s['bob'][0]:.1f}, {s['bob'][1]:.1f}), " + where
     rows = ", ".join(f"{r['scheme']} {r['backend']} " + ("-" if r["aesr"] is None else f"{r['aesr']:.5f}")
                      for r in case["rows"])
-    bound = (case.get("bound") or {}).get("value")
+    bound = case_bound(case)
     return f"{where}: {rows}" + ("" if bound is None else f"; bound {bound:.5f}")
 
 

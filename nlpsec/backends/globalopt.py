@@ -632,7 +632,7 @@ def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: flo
                   chain_rounds=state.rounds if state else 0, chain_cells=state.cells if state else 0,
                   boxes=int(boxes), work=int(run.budget.spent), candidates=len(run.pool.items), best_from=best.how,
                   tol=tol, atol=atol)
-    chain_note = f", chain {state.rounds} rounds" if state else ""
+    chain_note = f"; the chain: {state.rounds} rounds" if state else ""
     if math.isfinite(ub) and ub < value - atol:
         # a certified bound below a design it covers: a bug of ours, never a 0 % gap
         status = "solver_error"
@@ -645,7 +645,8 @@ def _result(run: _Run, nlp_sol: Solution | None, chain_lam, state, feas_tol: flo
         status = "optimal" if certified else ("time_limit" if run.budget.timed_out else "max_iter")
         stopped = "tol" if certified else _stopped_by(run, state)
         cert = Certificate(upper_bound=float(ub), gap=float(gap), certified=certified, stopped_by=stopped, **common)
-        message = f"best design from {best.how}; bound {ub:.6g} ({bound.status}{chain_note})"
+        message = (f"best design from {best.how}; bound {ub:.6g}, stopped by {stopped} "
+                   f"(the first bound: {bound.status}{chain_note})")
     else:   # no certificate: the design stands, the status says the bound failed
         status = "solver_error"
         cert = Certificate(upper_bound=None, gap=None, certified=False, stopped_by="bound_failed", **common)

@@ -211,6 +211,8 @@ def test_the_gap_is_against_the_tightest_bound():
     (answer,) = records.answer_stats([_bounded(1.0, 0.95, aesr=0.9), _bounded(1.0, None, aesr=0.99)])
     assert answer["certified"]["nlp"]["worst_pct"] == pytest.approx(100 * 0.05 / 0.95)
     assert answer["certified"]["nlp"]["count"] == 2 and answer["bound_from"] == {"global": 1, "upper_bound": 1}
+    # the progress line prints the tables' bound, not nlpsec.upper_bound's alone
+    assert study.case_line(_bounded(1.0, 0.95)).endswith("; bound 0.95000")
 
 
 def test_random_scenarios_draw_every_field_in_its_range():
