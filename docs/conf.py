@@ -45,6 +45,9 @@ extensions = [
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+# no typographic quotes and dashes: "--scenario" and '.[test]' in prose stay commands a
+# reader can copy (Sphinx would print an en dash and curly quotes)
+smartquotes = False
 root_doc = "index"
 exclude_patterns = ["_build", "tutorials/*.py", "tutorials/GALLERY_HEADER.rst",
                     "**/sg_execution_times.rst", "sg_execution_times.rst"]

@@ -43,7 +43,7 @@ class Certificate:
     first_bound : float
         The per-slot relaxation's bound (:func:`nlpsec.upper_bound`) [bits/channel use].
     first_bound_status : str
-        Its status (:data:`nlpsec.relax.BOUND_STATUSES`).
+        Its status (:data:`nlpsec.relax.dual.BOUND_STATUSES`).
     lam : float
         The first bound's multiplier λ of (3a) [1/W].
     chain_lam : float or None

@@ -178,7 +178,7 @@ class FeasibilityReport:
     ``power_min`` has no tolerance: a design with any P[n] < 0 is not ``ok``. A negative
     power has no physical meaning, and with L = inf it gives a positive "rate" where Eve
     is closer than Bob (log2(1 - a|P|) - log2(1 - b|P|) > 0 for b > a), so it could beat
-    the certified bound of :mod:`nlpsec.bound`, which covers P in [0, P_max (1 + tol)].
+    the certified bound of :mod:`nlpsec.relax`, which covers P in [0, P_max (1 + tol)].
     """
 
     violations: dict[str, float]

@@ -146,17 +146,6 @@ def statuses_markdown() -> str:
     return md_table(["status"] + [f"in `{name}`" for name in sets], rows)
 
 
-def bound_statuses_markdown() -> str:
-    """The statuses of a :class:`nlpsec.Bound`, found next to the class wherever it lives."""
-    import nlpsec
-
-    module = sys.modules[nlpsec.Bound.__module__]
-    statuses = getattr(module, "BOUND_STATUSES", None)
-    if statuses is None:
-        return "`Bound.status` is one of the statuses above."
-    return ", ".join(f"`{s}`" for s in statuses)
-
-
 def _cell(value) -> str:
     if value is None:
         return ""
@@ -337,15 +326,39 @@ def _check_known_issues(app, exception):
                 path, start)
 
 
+def _resolve_reexport(app, env, node, contnode):
+    """A Python reference to a name by the package that re-exports it (``nlpsec.Scenario``,
+    ``nlpsec.relax.upper_bound``, the names users import) resolves to where the name is
+    documented, its defining module (``nlpsec.scenario.Scenario``)."""
+    import importlib
+
+    if node.get("refdomain") != "py":
+        return None
+    parts = node.get("reftarget", "").split(".")
+    for i in range(len(parts) - 1, 0, -1):
+        package = ".".join(parts[:i])
+        try:
+            module = importlib.import_module(package)
+        except ImportError:
+            continue
+        home = getattr(getattr(module, parts[i], None), "__module__", None)
+        if not home or home == package or not home.startswith(parts[0] + "."):
+            return None
+        target = ".".join([home] + parts[i:])
+        return env.get_domain("py").resolve_xref(env, node["refdoc"], app.builder, node["reftype"], target,
+                                                 node, contnode)
+    return None
+
+
 def setup(app):
     app.add_config_value("nlpsec_known_docstring_issues", [], "env")
     app.connect("builder-inited", _install_known_issues)
     app.connect("env-before-read-docs", _note_read)
     app.connect("build-finished", _check_known_issues)
     app.connect("autodoc-process-docstring", _process_docstring, priority=100)  # before napoleon
+    app.connect("missing-reference", _resolve_reexport)
     app.add_directive("nlpsec-headline", _markdown_directive(headline_markdown, lambda: [RESULTS / "gap.json"]))
     app.add_directive("nlpsec-statuses", _markdown_directive(statuses_markdown))
-    app.add_directive("nlpsec-bound-statuses", _markdown_directive(bound_statuses_markdown))
     app.add_directive("nlpsec-benchmarks", _markdown_directive(benchmarks_markdown,
                                                                lambda: sorted(BENCH_RESULTS.glob("*.json"))))
     app.add_directive("nlpsec-commands", _markdown_directive(commands_markdown,

@@ -35,8 +35,11 @@ from .zero import ZERO_TRY, eve_closer_everywhere, rate_ceiling, rate_never_posi
 
 __all__ = ["Bound", "BoundOptions", "BOUND_STATUSES", "COARSE_RTOL", "WORK_LIMIT", "upper_bound"]
 
-#: ``optimal``: the branch and bound of every slot at the reported λ closed to the
-#: tolerance. ``max_iter``: a box or round limit stopped it, ``time_limit``: the clock
+#: A bound's status says how far its computation went, not how close the bound is to the
+#: optimum (:class:`nlpsec.Certificate` and ``Solution.certified_gap`` say that).
+#: ``optimal``: the relaxation is solved to the tolerance asked for: every slot's branch
+#: and bound at the reported λ closed to ``rtol``, ``atol``. ``max_iter``: the work limit,
+#: or a box or round limit of a branch and bound, stopped it; ``time_limit``: the clock
 #: did; either way the value is still a valid (looser) bound. ``solver_error``: a
 #: non-finite number appeared; ``value`` is inf.
 BOUND_STATUSES = ("optimal", "max_iter", "time_limit", "solver_error")

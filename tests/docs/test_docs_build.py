@@ -46,6 +46,7 @@ def test_docs_build(tmp_path):
     assert not missing, missing
     _tutorial_ran_and_drew(tmp_path)
     _api_follows_the_modules(tmp_path)
+    _top_level_names_link(tmp_path)
     _cli_reference_is_the_parsers(tmp_path)
 
 
@@ -66,6 +67,20 @@ def _api_follows_the_modules(html):
                           if not any(part.startswith("_") for part in m.name.split("."))]
     missing = [n for n in names if not (html / "reference" / "generated" / f"{n}.html").is_file()]
     assert not missing, missing
+
+
+def _top_level_names_link(html):
+    """The names users import from nlpsec (nlpsec.Scenario, ...) link to their pages, though
+    each is documented in its own module."""
+    import re
+
+    import nlpsec
+
+    text = (html / "reference" / "api.html").read_text()
+    linked = set(re.findall(r'<a class="reference internal" href="generated/[^"]*#([\w.]+)"', text))
+    for name in ("solve", "Scenario", "Solution", "upper_bound", "Bound", "aesr", "check_feasible"):
+        home = f"{getattr(nlpsec, name).__module__}.{name}"
+        assert home in linked, (name, sorted(linked))
 
 
 def _cli_reference_is_the_parsers(html):
