@@ -9,6 +9,8 @@ numbers reproduces the file (timings go to the run file, see :mod:`compare.io`).
 
 from __future__ import annotations
 
+from nlpsec import Scenario
+
 from .records import (BOUND_SOURCES, NO_DESIGN_GAP, ZERO_OPTIMUM, answer_stats, bound_source, case_bound,
                       certified_gap, fmt_L, gap_pct, geometry_stats, sorted_cases)
 from .sampler import GEOMETRY_MAX_N, SAMPLER_RANGES
@@ -173,9 +175,29 @@ def _status_note(cases: list[dict]) -> str:
 def _study_line(study: dict) -> str:
     Ts = ", ".join(f"{t:g}" for t in study["T"])
     Ls = ", ".join(str(v) if isinstance(v, str) else f"{v:g}" for v in study["L"])
-    return (f"`{study['command']}`: T = {Ts} s; L = {Ls}; schemes {' '.join(study['schemes'])}; backends "
+    line = (f"`{study['command']}`: T = {Ts} s; L = {Ls}; schemes {' '.join(study['schemes'])}; backends "
             f"{' '.join(study['backends'])}; {study['starts']} NLP starts, seed {study['seed']}. "
             "AESR in bits/channel use.")
+    changed = _changed_fields(study.get("base"))
+    return line + (f" The scenario is the paper's with {changed}." if changed else "")
+
+
+def _changed_fields(base: dict | None) -> str:
+    """The fields of the study's scenario other than T and L that differ from the paper's,
+    with their units, as text ('' where none does)."""
+    if not base:
+        return ""
+    paper = Scenario.paper().to_dict()
+    units = {"dt": "s", "H": "m", "v_max": "m/s", "p_max_dbm": "dBm", "p_avg_dbm": "dBm", "xi0_db": "dB",
+             "bob": "m", "eve": "m", "q_start": "m", "q_end": "m"}
+    words = []
+    for name, value in base.items():
+        if name in ("T", "L") or value == paper.get(name):
+            continue
+        text = ("P_max / 2" if value is None else f"({value[0]:g}, {value[1]:g})" if isinstance(value, list)
+                else f"{value:g}")
+        words.append(f"{name} = {text}" + (f" {units[name]}" if name in units and value is not None else ""))
+    return ", ".join(words)
 
 
 def _definitions(with_bound: bool) -> list[str]:

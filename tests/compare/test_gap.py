@@ -62,6 +62,8 @@ def test_a_users_scenario_gets_nlp_sca_and_global_rows(tiny_run, tiny_file):
     assert doc["study"]["command"] == f"python -m compare.gap --scenario {tiny_file} --T 12 14 --L 400 1000 --starts 2"
     assert "4 of 4 cases in" in printed
     assert not list(out.glob(".*tmp*"))  # no temporary files left behind
+    # gap.md says which scenario it is, not only the file's name
+    assert "The scenario is the paper's with q_start = (20, 30) m, q_end = (20, -30) m." in (out / "gap.md").read_text()
 
 
 def test_gap_md_opens_with_the_answer(tiny_run):
