@@ -18,9 +18,9 @@ L). ``--geometries K`` adds K random whole scenarios (:mod:`compare.sampler`).
 Each finished case is appended at once to ``journal.jsonl`` in ``--out``; ``gap.csv``,
 ``gap.json``, ``gap.md`` and the run file ``run.json`` (provenance and timings) are
 rewritten from it as the run goes, the figures and ``against_paper.md`` at the end. By
-default ``--out`` is ``results/`` for the default study, ``results/<file stem>/`` for
-``--scenario``, ``results/quick/`` for any other selection, so the committed default
-study is never overwritten by a smaller one. The tables hold no timing, date or commit,
+default ``--out`` is ``results/`` for the default study, ``results/scenarios/<file
+stem>/`` for ``--scenario``, ``results/quick/`` for any other selection, so the committed
+results are never overwritten by a smaller study (both folders are git-ignored). The tables hold no timing, date or commit,
 so a rerun that reproduces the numbers leaves them unchanged (``compare/README.md``).
 
 A run that stops keeps what it finished: ``--resume`` runs only the cases its journal
@@ -73,6 +73,7 @@ QUICK_L = (400.0,)
 QUICK_STARTS = 8
 DEFAULT_OUT = Path("results")
 QUICK_OUT = DEFAULT_OUT / "quick"
+SCENARIOS_OUT = DEFAULT_OUT / "scenarios"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -100,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the random starts and geometries")
     p.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: CPUs)")
     p.add_argument("--out", default=None,
-                   help=f"output directory (default: {DEFAULT_OUT}/ for the default study, {DEFAULT_OUT}/<file "
+                   help=f"output directory (default: {DEFAULT_OUT}/ for the default study, {SCENARIOS_OUT}/<file "
                         f"stem>/ for --scenario, {QUICK_OUT}/ for --quick or any other selection)")
     p.add_argument("--quick", action="store_true",
                    help=f"small study: T 42 60, L 400 (with --scenario: the file's), {QUICK_STARTS} starts")
@@ -152,12 +153,12 @@ def study_from_args(parser, args, argv) -> Study:
 
 
 def output_dir(args, study: Study) -> Path:
-    """``--out``; else ``results/<file stem>/`` for ``--scenario``, ``results/`` for the
-    default study and ``results/quick/`` for any other."""
+    """``--out``; else ``results/scenarios/<file stem>/`` for ``--scenario``, ``results/``
+    for the default study and ``results/quick/`` for any other."""
     if args.out is not None:
         return Path(args.out)
     if args.scenario:
-        return DEFAULT_OUT / Path(args.scenario).stem
+        return SCENARIOS_OUT / Path(args.scenario).stem
     default = Study(base=Scenario.paper().to_dict(), T=DEFAULT_T, L=DEFAULT_L)
     return DEFAULT_OUT if study == default and not args.quick else QUICK_OUT
 

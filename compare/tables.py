@@ -10,6 +10,7 @@ numbers reproduces the file (timings go to the run file, see :mod:`compare.io`).
 from __future__ import annotations
 
 from nlpsec import Scenario
+from nlpsec.scenario import FIELD_UNITS
 
 from .records import (BOUND_SOURCES, NO_DESIGN_GAP, ZERO_OPTIMUM, answer_stats, bound_source, case_bound,
                       certified_gap, fmt_L, gap_pct, geometry_stats, sorted_cases)
@@ -183,20 +184,19 @@ def _study_line(study: dict) -> str:
 
 
 def _changed_fields(base: dict | None) -> str:
-    """The fields of the study's scenario other than T and L that differ from the paper's,
-    with their units, as text ('' where none does)."""
+    """The fields of the study's scenario (``Scenario.to_dict`` form) other than T and L
+    that differ from the paper's, with their units, as text ('' where none does)."""
     if not base:
         return ""
-    paper = Scenario.paper().to_dict()
-    units = {"dt": "s", "H": "m", "v_max": "m/s", "p_max_dbm": "dBm", "p_avg_dbm": "dBm", "xi0_db": "dB",
-             "bob": "m", "eve": "m", "q_start": "m", "q_end": "m"}
+    mine, paper = Scenario.from_dict(base).to_dict(), Scenario.paper().to_dict()
     words = []
-    for name, value in base.items():
-        if name in ("T", "L") or value == paper.get(name):
+    for name, value in mine.items():
+        if name in ("T", "L") or value == paper[name]:
             continue
-        text = ("P_max / 2" if value is None else f"({value[0]:g}, {value[1]:g})" if isinstance(value, list)
-                else f"{value:g}")
-        words.append(f"{name} = {text}" + (f" {units[name]}" if name in units and value is not None else ""))
+        text = ("P_max / 2" if value is None else f"({value[0]:.10g}, {value[1]:.10g})" if isinstance(value, list)
+                else f"{value:.10g}")
+        unit = FIELD_UNITS[name] if value is not None else ""
+        words.append(f"{name} = {text}" + (f" {unit}" if unit else ""))
     return ", ".join(words)
 
 

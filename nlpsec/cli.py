@@ -52,13 +52,14 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 # ---- argument types shared by both CLIs (one wording for one error) ----------------
 def parse_blocklength(text: str) -> float:
-    """A blocklength from the command line: a positive number or ``inf``."""
+    """A blocklength from the command line: a number >= :data:`~nlpsec.scenario.L_MIN`
+    [channel uses] or ``inf``."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number or 'inf', got {text!r}") from None
-    if math.isnan(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number or 'inf', got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a number >= {L_MIN:g} or 'inf', got {text!r}") from None
+    if not value >= L_MIN:
+        raise argparse.ArgumentTypeError(f"must be a number >= {L_MIN:g} or 'inf', got {text!r}")
     return value
 
 

@@ -31,7 +31,8 @@ import math
 from dataclasses import dataclass
 from numbers import Real
 
-__all__ = ["Scenario", "InfeasibleScenarioError"]
+__all__ = ["Scenario", "InfeasibleScenarioError", "EPS_MAX", "FIELD_UNITS", "L_MIN", "P_MAX_DBM_RANGE",
+           "XI0_DB_RANGE"]
 
 _N_TOL = 1e-9
 #: eps_bob and eps_eve lie in (0, EPS_MAX). Eq. (4) is the normal approximation for small
@@ -43,8 +44,12 @@ P_MAX_DBM_RANGE = (-30.0, 60.0)
 #: xi0_db lies in this range [dB re 1/W]: the reference channel gain at 1 m over the noise
 #: power, tens of dB for any radio link (the paper's 60 dB, the sampler's 50 to 70 dB).
 XI0_DB_RANGE = (0.0, 150.0)
-#: L is at least this [channel uses] (a block of one channel use), or math.inf.
+#: L is at least this [channel uses], or math.inf: a block of one channel use.
 L_MIN = 1.0
+#: Each field's unit, as the tables and messages print it.
+FIELD_UNITS = {"T": "s", "dt": "s", "H": "m", "v_max": "m/s", "p_max_dbm": "dBm", "p_avg_dbm": "dBm",
+               "xi0_db": "dB re 1/W", "L": "channel uses", "eps_bob": "", "eps_eve": "", "bob": "m", "eve": "m",
+               "q_start": "m", "q_end": "m"}
 
 
 class InfeasibleScenarioError(ValueError):
@@ -147,7 +152,7 @@ class Scenario:
             put("p_avg_dbm", p_avg_dbm)
         L = _check_real("L", self.L, allow_inf=True)
         if not L >= L_MIN:
-            raise ValueError(f"L must be >= {L_MIN:g} channel uses (or math.inf), got {L!r}")
+            raise ValueError(f"L must be >= {L_MIN:g} channel use (or math.inf), got {L!r}")
         put("L", L)
         for name in ("eps_bob", "eps_eve"):
             value = _check_real(name, getattr(self, name))

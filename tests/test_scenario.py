@@ -4,6 +4,7 @@ import math
 import pytest
 
 from nlpsec import InfeasibleScenarioError, Scenario
+from nlpsec.scenario import L_MIN, P_MAX_DBM_RANGE, XI0_DB_RANGE
 
 
 def test_paper_defaults_and_units():
@@ -32,9 +33,9 @@ def test_paper_defaults_and_units():
         ("eps_eve", 1.0, r"eps_eve must be in the open interval \(0, 0.5\)"),
         ("eps_eve", 0.5, r"eps_eve must be in the open interval \(0, 0.5\)"),
         ("eps_bob", 0.999, r"eps_bob must be in the open interval \(0, 0.5\)"),
-        ("L", 0.0, "L must be >= 1 channel uses"),
-        ("L", 0.5, "L must be >= 1 channel uses"),
-        ("L", -math.inf, "L must be >= 1 channel uses"),
+        ("L", 0.0, "L must be >= 1 channel use"),
+        ("L", 0.5, "L must be >= 1 channel use"),
+        ("L", -math.inf, "L must be >= 1 channel use"),
         ("L", math.nan, "L must be"),
         ("p_avg_dbm", 21.0, "p_avg_dbm must be <= p_max_dbm"),
         ("p_max_dbm", math.nan, "p_max_dbm must be finite"),
@@ -51,6 +52,14 @@ def test_paper_defaults_and_units():
 def test_validation_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         Scenario.paper(**{field: value})
+
+
+def test_the_ends_of_the_ranges_are_accepted():
+    for p_max in P_MAX_DBM_RANGE:
+        assert Scenario.paper(p_max_dbm=p_max).p_max_dbm == p_max
+    for xi0 in XI0_DB_RANGE:
+        assert Scenario.paper(xi0_db=xi0).xi0_db == xi0
+    assert Scenario.paper(L=L_MIN).L == L_MIN
 
 
 def test_too_few_slots():

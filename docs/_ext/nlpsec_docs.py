@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -329,17 +328,21 @@ def _check_known_issues(app, exception):
 def _resolve_reexport(app, env, node, contnode):
     """A Python reference to a name by the package that re-exports it (``nlpsec.Scenario``,
     ``nlpsec.relax.upper_bound``, the names users import) resolves to where the name is
-    documented, its defining module (``nlpsec.scenario.Scenario``)."""
+    documented, its defining module (``nlpsec.scenario.Scenario``). Only functions and
+    classes (objects with a ``__module__``) of nlpsec and compare: a re-exported constant
+    is referred to by its defining module."""
     import importlib
 
     if node.get("refdomain") != "py":
         return None
     parts = node.get("reftarget", "").split(".")
+    if parts[0] not in ("nlpsec", "compare"):
+        return None
     for i in range(len(parts) - 1, 0, -1):
         package = ".".join(parts[:i])
         try:
             module = importlib.import_module(package)
-        except ImportError:
+        except Exception:   # not a module (or one that fails to import): a shorter prefix may be
             continue
         home = getattr(getattr(module, parts[i], None), "__module__", None)
         if not home or home == package or not home.startswith(parts[0] + "."):

@@ -98,6 +98,7 @@ def test_global_certifies_the_paper_case(shared_bounds):
     assert sol.upper_bound >= sol.aesr
     assert sol.certified_gap == pytest.approx((sol.upper_bound - sol.aesr) / sol.upper_bound)
     assert sol.certified_gap <= 1e-3
+    assert sol.message.endswith("stopped by tol (the first bound: optimal)")   # the first bound certifies it
 
 
 def test_global_never_returns_less_than_init_or_a_hidden_single_slot_design(shared_bounds):
@@ -178,6 +179,8 @@ def test_a_spent_work_budget_is_max_iter_with_a_valid_bound(paper42):
     assert sol.status == "max_iter" and sol.certificate.stopped_by == "work_limit"
     assert sol.certificate.first_bound_status == "max_iter"
     assert sol.upper_bound >= sol.aesr > 0.0
+    # the message says why the run stopped, and which status is the first bound's
+    assert "stopped by work_limit (the first bound: max_iter" in sol.message
 
 
 def test_global_passes_its_own_bound_limit_unless_given(monkeypatch):

@@ -2,11 +2,13 @@
 
 import csv
 import json
+import math
 import socket
 
 import pytest
 
-from compare import gap, io, records, study
+import nlpsec
+from compare import gap, io, records, study, tables
 from compare_fixtures import tiny_file  # noqa: F401  (a fixture)
 
 FIGURE_STEMS = ("fig2_trajectories", "fig3_power_speed", "fig4_aesr_vs_T", "fig5_blocklength_effect",
@@ -161,7 +163,7 @@ def test_scenario_file_default_out_is_named_after_it(tiny_file, tmp_path, monkey
     monkeypatch.chdir(tmp_path)
     assert gap.main(["--scenario", str(tiny_file), "--schemes", "jtpo", "--backends", "sca", "--no-bound",
                      "--no-figures"]) == 0
-    rows = list(csv.DictReader((tmp_path / "results" / "tiny" / "gap.csv").open()))
+    rows = list(csv.DictReader((tmp_path / "results" / "scenarios" / "tiny" / "gap.csv").open()))
     assert [(r["T"], r["L"], r["backend"]) for r in rows] == [("12", "400", "sca")]   # the file's T and L
     assert not (tmp_path / "results" / "gap.csv").exists()
 
@@ -197,6 +199,15 @@ def _bounded(value, global_bound=None, aesr=0.9):
         rows.append({"scheme": "jtpo", "backend": "global", "aesr": aesr, "design_bound": global_bound})
     return {"key": ["case", 0], "scenario": {"T": 60.0, "L": 400.0}, "rows": rows,
             "bound": None if value is None else {"value": value, "status": "optimal"}}
+
+
+def test_gap_md_names_what_differs_from_the_papers_scenario():
+    paper = nlpsec.Scenario.paper()
+    assert tables._changed_fields(paper.to_dict()) == ""
+    assert tables._changed_fields(paper.replace(T=30.0, L=math.inf).to_dict()) == ""   # the grid is said apart
+    mine = dict(paper.replace(H=150.0, p_max_dbm=20.000001, xi0_db=55.0).to_dict(), q_start=(20.0, 30.0))
+    assert tables._changed_fields(mine) == ("H = 150 m, p_max_dbm = 20.000001 dBm, xi0_db = 55 dB re 1/W, "
+                                            "q_start = (20, 30) m")
 
 
 def test_the_gap_is_against_the_tightest_bound():
@@ -311,8 +322,6 @@ def test_no_bound_leaves_the_columns_empty(tmp_path, tiny_file):
 
 
 def test_a_failing_bound_is_a_status(monkeypatch):
-    import nlpsec
-
     def broken(scenario, **kw):
         raise RuntimeError("injected")
 
@@ -323,7 +332,7 @@ def test_a_failing_bound_is_a_status(monkeypatch):
 
 @pytest.mark.parametrize("argv, match", [
     (["--T", "abc"], "--T: must be a positive number"),
-    (["--L", "0"], "--L: must be a positive number or 'inf'"),
+    (["--L", "0"], "--L: must be a number >= 1 or 'inf'"),
     (["--schemes", "joint"], "invalid choice: 'joint'"),
     (["--starts", "0"], "--starts: must be an integer >= 1"),
     (["--T", "5"], "200 m apart"),
