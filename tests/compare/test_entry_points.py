@@ -251,7 +251,7 @@ def test_only_the_default_study_writes_to_results(tiny_file):
                  ["--backends", "nlp", "sca"], ["--no-bound"], ["--geometries", "3"], ["--time-limit", "5"]):
         assert _out(argv) == gap.QUICK_OUT, argv
     assert str(_out(["--quick", "--out", "elsewhere"])) == "elsewhere"
-    assert _out(["--scenario", str(tiny_file)]) == gap.DEFAULT_OUT / "tiny"
+    assert _out(["--scenario", str(tiny_file)]) == gap.SCENARIOS_OUT / "tiny"
 
 
 def test_quick_selection_writes_to_results_quick(tmp_path, monkeypatch):
