@@ -20,8 +20,9 @@ Each finished case is appended at once to ``journal.jsonl`` in ``--out``; ``gap.
 rewritten from it as the run goes, the figures and ``against_paper.md`` at the end. By
 default ``--out`` is ``results/`` for the default study, ``results/scenarios/<file
 stem>/`` for ``--scenario``, ``results/quick/`` for any other selection, so the committed
-results are never overwritten by a smaller study (both folders are git-ignored). The tables hold no timing, date or commit,
-so a rerun that reproduces the numbers leaves them unchanged (``compare/README.md``).
+results are never overwritten by a smaller study (both folders are git-ignored). The
+tables hold no timing, date or commit, so a rerun that reproduces the numbers leaves them
+unchanged (``compare/README.md``).
 
 A run that stops keeps what it finished: ``--resume`` runs only the cases its journal
 lacks (a journal of another study is refused), ``--fresh`` starts over. Under Dask, a
