@@ -150,7 +150,7 @@ _HELP = {
     "L": f"blocklength [channel uses], >= {L_MIN:g}, or inf", "H": "flight altitude H [m]",
     "v_max": "maximum speed [m/s]",
     "p_max_dbm": "peak power P_max [dBm], in [{:g}, {:g}]".format(*P_MAX_DBM_RANGE),
-    "p_avg_dbm": "average power P_bar [dBm] (default: P_max / 2)",
+    "p_avg_dbm": f"average power P_bar [dBm], in [{P_MAX_DBM_RANGE[0]:g}, P_max] (default: P_max / 2)",
     "xi0_db": "reference SNR xi0 [dB re 1/W], in [{:g}, {:g}]".format(*XI0_DB_RANGE),
     "eps_bob": f"decoding error probability at Bob, in (0, {EPS_MAX:g})",
     "eps_eve": f"information leakage at Eve, in (0, {EPS_MAX:g})", "bob": "Bob's position [m]",

@@ -100,7 +100,7 @@ class Scenario:
     p_max_dbm : float
         Peak transmit power P_max [dBm], in [-30, 60] (:data:`P_MAX_DBM_RANGE`).
     p_avg_dbm : float or None
-        Average-power budget P_bar [dBm], at most ``p_max_dbm``; ``None`` means
+        Average-power budget P_bar [dBm], in [-30, ``p_max_dbm``]; ``None`` means
         exactly P_max / 2 (the paper's choice).
     xi0_db : float
         Reference SNR xi_0 = zeta_0 / sigma^2 [dB re 1/W]: SNR = xi0 * P / d^2; in [0, 150]
@@ -149,6 +149,8 @@ class Scenario:
                 raise ValueError(
                     f"p_avg_dbm must be <= p_max_dbm = {self.p_max_dbm} dBm, got {p_avg_dbm!r}"
                 )
+            if p_avg_dbm < P_MAX_DBM_RANGE[0]:
+                raise ValueError(f"p_avg_dbm must be >= {P_MAX_DBM_RANGE[0]:g} dBm, got {p_avg_dbm!r}")
             put("p_avg_dbm", p_avg_dbm)
         L = _check_real("L", self.L, allow_inf=True)
         if not L >= L_MIN:

@@ -38,6 +38,7 @@ def test_paper_defaults_and_units():
         ("L", -math.inf, "L must be >= 1 channel use"),
         ("L", math.nan, "L must be"),
         ("p_avg_dbm", 21.0, "p_avg_dbm must be <= p_max_dbm"),
+        ("p_avg_dbm", -4000.0, "p_avg_dbm must be >= -30 dBm"),
         ("p_max_dbm", math.nan, "p_max_dbm must be finite"),
         ("p_max_dbm", 200.0, r"p_max_dbm must be in \[-30, 60\] dBm"),
         ("xi0_db", -500.0, r"xi0_db must be in \[0, 150\] dB"),
@@ -60,6 +61,7 @@ def test_the_ends_of_the_ranges_are_accepted():
     for xi0 in XI0_DB_RANGE:
         assert Scenario.paper(xi0_db=xi0).xi0_db == xi0
     assert Scenario.paper(L=L_MIN).L == L_MIN
+    assert Scenario.paper(p_max_dbm=-30.0, p_avg_dbm=-30.0).p_avg_dbm == -30.0
 
 
 def test_too_few_slots():
