@@ -138,10 +138,10 @@ class Scenario:
             if value <= 0:
                 raise ValueError(f"{name} must be > 0, got {value!r}")
             put(name, value)
-        for name, (lo, hi), unit in (("p_max_dbm", P_MAX_DBM_RANGE, "dBm"), ("xi0_db", XI0_DB_RANGE, "dB")):
+        for name, (lo, hi) in (("p_max_dbm", P_MAX_DBM_RANGE), ("xi0_db", XI0_DB_RANGE)):
             value = _check_real(name, getattr(self, name))
             if not lo <= value <= hi:
-                raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {unit}, got {value!r}")
+                raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {FIELD_UNITS[name]}, got {value!r}")
             put(name, value)
         if self.p_avg_dbm is not None:
             p_avg_dbm = _check_real("p_avg_dbm", self.p_avg_dbm)
